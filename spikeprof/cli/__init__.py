@@ -1,0 +1,27 @@
+"""The `spikeprof` command-line app (Typer).
+
+Each command group lives in its own module that exposes ``register(app)``; heavy imports
+(torch, highway-env) happen inside the commands so that ``spikeprof --help`` is instant.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from spikeprof.cli import obs
+
+app = typer.Typer(
+    name="spikeprof",
+    help="Neuromorphic energy and sparsity profiler for spiking and conventional RL agents.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+for _module in (obs,):
+    _module.register(app)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()

@@ -1,0 +1,40 @@
+"""Shared CLI plumbing: turn user errors into one line on stderr and exit code 2."""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import typer
+
+from spikeprof.errors import SpikeprofError
+
+EXIT_BAD_INPUT = 2
+
+
+def fail(message: str, code: int = EXIT_BAD_INPUT) -> "typer.Exit":
+    """Print ``Error: message`` on stderr and return the Exit to raise."""
+    typer.echo(f"Error: {message}", err=True)
+    return typer.Exit(code)
+
+
+@contextlib.contextmanager
+def user_errors() -> Iterator[None]:
+    """Run a command body; a SpikeprofError becomes one line on stderr and exit 2."""
+    try:
+        yield
+    except SpikeprofError as exc:
+        raise fail(str(exc)) from None
+    except KeyboardInterrupt:
+        typer.echo("Interrupted.", err=True)
+        sys.exit(130)
+
+
+def check_out_file(path: Path) -> Path:
+    """Refuse an output path whose folder does not exist (one-line error, no traceback)."""
+    parent = path.expanduser().resolve().parent
+    if not parent.is_dir():
+        raise SpikeprofError(f"output folder does not exist: {parent}")
+    return path

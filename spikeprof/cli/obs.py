@@ -1,0 +1,9 @@
+"""`spikeprof show-obs` (placeholder until the observation pipeline lands)."""
+
+from __future__ import annotations
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    """Add this module's commands to ``app``."""
