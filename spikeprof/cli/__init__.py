@@ -18,6 +18,26 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+
+
+@app.callback()
+def _root() -> None:
+    """Neuromorphic energy and sparsity profiler for spiking and conventional RL agents."""
+
+
+@app.command()
+def version() -> None:
+    """Print the versions of spikeprof and of the packages that define its numbers."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as pkg_version
+
+    for name in ("spikeprof", "torch", "snntorch", "highway-env", "gymnasium", "numpy"):
+        try:
+            typer.echo(f"{name} {pkg_version(name)}")
+        except PackageNotFoundError:
+            typer.echo(f"{name} (not installed)")
+
+
 for _module in (obs,):
     _module.register(app)
 
