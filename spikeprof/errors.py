@@ -12,14 +12,14 @@ class SpikeprofError(ValueError):
     """
 
 
-def check_choice(kind: str, value: str, choices: "list[str] | tuple[str, ...]") -> str:
+def check_choice(kind: str, value: str, choices: list[str] | tuple[str, ...]) -> str:
     """Return ``value`` if it is one of ``choices``, else raise a one-line SpikeprofError."""
     if value not in choices:
         raise SpikeprofError(f"unknown {kind} {value!r}; valid choices: {', '.join(choices)}")
     return value
 
 
-def check_positive(name: str, value: "int | float") -> "int | float":
+def check_positive(name: str, value: int | float) -> int | float:
     """Return ``value`` if it is > 0, else raise a one-line SpikeprofError."""
     if not value > 0:
         raise SpikeprofError(f"{name} must be positive, got {value}")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import typer
 
-from spikeprof.cli import obs
+from spikeprof.cli import obs, profile, train
 
 app = typer.Typer(
     name="spikeprof",
@@ -38,7 +38,7 @@ def version() -> None:
             typer.echo(f"{name} (not installed)")
 
 
-for _module in (obs,):
+for _module in (obs, train, profile):
     _module.register(app)
 
 

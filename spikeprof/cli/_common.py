@@ -14,7 +14,7 @@ from spikeprof.errors import SpikeprofError
 EXIT_BAD_INPUT = 2
 
 
-def fail(message: str, code: int = EXIT_BAD_INPUT) -> "typer.Exit":
+def fail(message: str, code: int = EXIT_BAD_INPUT) -> typer.Exit:
     """Print ``Error: message`` on stderr and return the Exit to raise."""
     typer.echo(f"Error: {message}", err=True)
     return typer.Exit(code)
