@@ -1,0 +1,115 @@
+"""Per-frame LiDAR rasterisation time: vectorised numpy vs a straightforward loop, side by side.
+
+Scans are real highway-env LiDAR traces (800 rays, 60 m) taken along an always-IDLE episode of
+each scenario under each preset, plus one synthetic worst case (every ray hits at 3 m). Both
+implementations rasterise the same scans in the same run; their outputs are checked equal.
+
+    python benchmarks/bench_lidar.py [--frames N] [--repeats R]
+
+Timings are wall-clock medians per frame; on a shared machine they are noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import statistics
+import time
+
+import numpy as np
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+from spikeprof.envs import make_env  # noqa: E402
+from spikeprof.lidar_raster import DECAY, LidarGeometry, grid_to_rgb, lidar_image  # noqa: E402
+from spikeprof.presets import PRESETS, SCENARIOS, get_preset  # noqa: E402
+
+
+def loop_image(scan: np.ndarray, ego_speed: float, heading: float, g: LidarGeometry) -> np.ndarray:
+    """Appendix B as plain Python loops over rays, samples and footprint cells."""
+    n = len(scan)
+    grid = np.zeros((g.crop, g.crop))
+    for i in range(n):
+        r, v = float(scan[i][0]), float(scan[i][1])
+        if r >= 1.0:
+            continue
+        phi = i * (2 * math.pi / n)
+        k = 0
+        while r * g.max_range + k * g.sample_step <= g.max_range + 1e-9:
+            d = r * g.max_range + k * g.sample_step
+            col = math.floor(d * math.cos(phi) / g.voxel + g.crop / 2)
+            row = math.floor(d * math.sin(phi) / g.voxel + g.crop / 2)
+            if 0 <= row < g.crop and 0 <= col < g.crop:
+                grid[row, col] = max(grid[row, col], DECAY**k * (v * g.max_range + ego_speed))
+            k += 1
+    cos_h, sin_h = math.cos(heading), math.sin(heading)
+    for row in range(g.crop):
+        for col in range(g.crop):
+            x = (col + 0.5 - g.crop / 2) * g.voxel
+            y = (row + 0.5 - g.crop / 2) * g.voxel
+            if (
+                abs(cos_h * x + sin_h * y) <= g.ego_length / 2 + 1e-9
+                and abs(-sin_h * x + cos_h * y) <= g.ego_width / 2 + 1e-9
+            ):
+                grid[row, col] = ego_speed
+    if g.integer_grid:
+        grid = np.trunc(grid)
+    return grid_to_rgb(grid, g.v_max)
+
+
+def collect(
+    scenario: str, preset: str, frames: int
+) -> tuple[list[tuple[np.ndarray, float, float]], LidarGeometry]:
+    env = make_env(scenario, preset, seed=0, modalities=("lidar",))
+    env.reset()
+    lidar = env.unwrapped.observation_type.observation_types[0]
+    out = []
+    while len(out) < frames:
+        vehicle = env.unwrapped.vehicle
+        out.append((lidar.observe(), float(vehicle.speed), float(vehicle.heading)))
+        _, _, terminated, truncated, _ = env.step(1)
+        if terminated or truncated:
+            env.reset()
+    return out, env.geometry
+
+
+def time_per_frame(fn, scans, geometry, repeats: int) -> float:
+    samples = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for scan, speed, heading in scans:
+            fn(scan, speed, heading, geometry)
+        samples.append((time.perf_counter() - start) / len(scans))
+    return statistics.median(samples) * 1e3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=5, help="real frames per scenario and preset (>= 1)")
+    parser.add_argument("--repeats", type=int, default=3, help="timing repeats; the median is shown (>= 1)")
+    args = parser.parse_args()
+    if args.frames < 1 or args.repeats < 1:
+        parser.error("--frames and --repeats must be positive")
+
+    print(f"{'preset':7} {'scans':22} {'hit rays':>8} {'vectorised ms':>14} {'loop ms':>9} {'loop/vec':>9}")
+    for preset in PRESETS:
+        cases = [(scenario, *collect(scenario, preset, args.frames)) for scenario in SCENARIOS]
+        worst = np.ones((800, 2))
+        worst[:, 0] = 3.0 / 60.0
+        worst[:, 1] = 0.0
+        cases.append(("worst case (all hit 3 m)", [(worst, 25.0, 0.3)], cases[0][2]))
+        for label, scans, geometry in cases:
+            for scan, speed, heading in scans:  # both implementations agree on these frames
+                assert np.array_equal(
+                    lidar_image(scan, speed, heading, geometry), loop_image(scan, speed, heading, geometry)
+                )
+            vec = time_per_frame(lidar_image, scans, geometry, args.repeats)
+            loop = time_per_frame(loop_image, scans, geometry, args.repeats)
+            hits = statistics.mean(int((s[:, 0] < 1).sum()) for s, _, _ in scans)
+            print(f"{preset:7} {label:22} {hits:8.0f} {vec:14.2f} {loop:9.1f} {loop / vec:8.1f}x")
+    print(f"(paper preset geometry: {get_preset('paper').lidar_shape}, cpu: {get_preset('cpu').lidar_shape})")
+
+
+if __name__ == "__main__":
+    main()
