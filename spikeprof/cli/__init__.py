@@ -6,6 +6,8 @@ Each command group lives in its own module that exposes ``register(app)``; heavy
 
 from __future__ import annotations
 
+import os
+
 import typer
 
 from spikeprof.cli import obs, profile, train
@@ -44,4 +46,7 @@ for _module in (obs, train, profile):
 
 def main() -> None:
     """Console-script entry point."""
+    # Transparent huge pages for torch's CPU allocator: ~2x faster large allocations (spiking
+    # nets allocate big per-step maps); no effect on results. Must be set before torch loads.
+    os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
     app()

@@ -1,0 +1,176 @@
+"""Spiking cross-attention: standard spiking attention (SSA) and temporal-aware ternary (TTSA).
+
+Both take time-batched token tensors ``xq [T*B, Nq, D]`` (queries) and ``xkv [T*B, Nk, D]``
+(keys and values), step t in rows ``t*B .. t*B+B-1``, and return spikes ``[T*B, Nq, D]``.
+Linear projections and batch norms run over all T steps in one call; spiking neurons are
+per-step modules called T times in time order (``spikeprof.neurons.step_over_time``).
+
+Every piece of non-spiking arithmetic is a module of its own so a module-scoped profiler can
+name it: ``TokenBatchNorm`` for BN, ``Scale`` for the omega multiply.
+
+Batch norm in training mode normalises over all T steps, B samples and N tokens jointly (as
+Spikformer / SpikingJelly multi-step BN); in eval mode it is the same per-step affine map.
+
+Both modules end as the authors' code and Spikformer do: output projection, BN, binary LIF.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from spikeprof.neurons import BinaryLeaky, TernaryLeaky, step_over_time
+
+
+class Scale(nn.Module):
+    """Multiply by a fixed constant (the attention scale omega); a module so profilers see it."""
+
+    def __init__(self, factor: float):
+        super().__init__()
+        self.factor = float(factor)
+
+    def extra_repr(self) -> str:
+        return f"factor={self.factor}"
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.factor
+
+
+class TokenBatchNorm(nn.BatchNorm1d):
+    """BatchNorm1d over the feature (last) dimension of a token tensor ``[..., D]``."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        return super().forward(x.reshape(-1, x.shape[-1])).view(x.shape)
+
+
+def split_heads(x: torch.Tensor, num_heads: int) -> torch.Tensor:
+    """``[N', L, D] -> [N', H, L, D/H]``."""
+    return x.unflatten(-1, (num_heads, -1)).transpose(1, 2)
+
+
+def merge_heads(x: torch.Tensor) -> torch.Tensor:
+    """``[N', H, L, D/H] -> [N', L, D]``."""
+    return x.transpose(1, 2).flatten(2)
+
+
+class _SpikingAttentionBase(nn.Module):
+    def __init__(self, d_model: int, num_heads: int, num_steps: int, beta: float, threshold: float):
+        super().__init__()
+        if d_model % num_heads:
+            raise ValueError(f"d_model {d_model} is not divisible by num_heads {num_heads}")
+        self.d_model, self.num_heads, self.num_steps = d_model, num_heads, num_steps
+        self.out_proj = nn.Linear(d_model, d_model, bias=False)
+        self.out_bn = TokenBatchNorm(d_model)
+        self.out_lif = BinaryLeaky(beta=beta, threshold=threshold)
+
+    def _project_out(self, heads: torch.Tensor) -> torch.Tensor:
+        out = self.out_bn(self.out_proj(merge_heads(heads)))
+        return step_over_time(self.out_lif, out, self.num_steps)
+
+
+class SpikingCrossAttention(_SpikingAttentionBase):
+    """Standard spiking attention (SSA, Spikformer style), the paper's eq. for SSA:
+
+    ``Q, K, V = BSN(BN(X W))`` (binary spikes), ``SSA = BSN(Q K^T V * omega)``.
+
+    ``omega`` (``attn_scale``) defaults to the authors' 0.18 (Spikformer uses 0.125); the
+    attention neuron's threshold to the paper's 1.0 (Spikformer: 0.5). ``order`` picks the
+    evaluation order of the product: ``"qk_first"`` computes ``(Q K^T) V`` (the formula as
+    written, Spikformer's code, and the op count the paper's energy estimate assumes);
+    ``"kv_first"`` computes ``Q (K^T V)``, equal in value (products of 0/1 spikes are exact
+    integers in float32) but with far fewer operations.
+    The authors' code differs: no BN on Q, K, V and no neuron before the omega product.
+    """
+
+    def __init__(
+        self,
+        d_model: int,
+        num_heads: int,
+        num_steps: int,
+        beta: float,
+        threshold: float = 1.0,
+        attn_scale: float = 0.18,
+        attn_threshold: float = 1.0,
+        order: str = "qk_first",
+    ):
+        super().__init__(d_model, num_heads, num_steps, beta, threshold)
+        if order not in ("qk_first", "kv_first"):
+            raise ValueError(f"order must be 'qk_first' or 'kv_first', got {order!r}")
+        self.order = order
+        for name in ("q", "k", "v"):
+            setattr(self, f"{name}_proj", nn.Linear(d_model, d_model, bias=False))
+            setattr(self, f"{name}_bn", TokenBatchNorm(d_model))
+            setattr(self, f"{name}_lif", BinaryLeaky(beta=beta, threshold=threshold))
+        self.scale = Scale(attn_scale)
+        self.attn_lif = BinaryLeaky(beta=beta, threshold=attn_threshold)
+
+    def _spikes(self, name: str, x: torch.Tensor) -> torch.Tensor:
+        proj, bn, lif = (getattr(self, f"{name}_{part}") for part in ("proj", "bn", "lif"))
+        return split_heads(step_over_time(lif, bn(proj(x)), self.num_steps), self.num_heads)
+
+    def forward(self, xq: torch.Tensor, xkv: torch.Tensor) -> torch.Tensor:
+        q, k, v = self._spikes("q", xq), self._spikes("k", xkv), self._spikes("v", xkv)
+        if self.order == "qk_first":
+            mixed = (q @ k.transpose(-2, -1)) @ v
+        else:
+            mixed = q @ (k.transpose(-2, -1) @ v)
+        attn = step_over_time(self.attn_lif, self.scale(mixed), self.num_steps)
+        return self._project_out(attn)
+
+
+class TernaryTemporalAttention(_SpikingAttentionBase):
+    """Temporal-aware ternary spiking attention (TTSA), the paper's eqs. for Q, K and TTSA:
+
+    ``Q, K = TSN(BN(X W))`` (ternary spikes, one membrane, thresholds +1 / -4),
+    ``TTSA = BSN(Q K^T) V`` with V = X W_V not spike-encoded.
+
+    The binary neuron on the attention map ``Q K^T`` keeps its membrane across the T steps:
+    that is the temporal-aware part. The map is computed, spiked and applied to V one step at
+    a time, so the ``[B, H, Nq, Nk]`` map never exists for all T steps at once (the neuron
+    needs the steps in order anyway). ``attn_scale`` (default ``None``: none, as the paper's
+    formula) multiplies ``Q K^T`` before the neuron; the authors' code uses 0.18. The authors'
+    code also differs in using two separate membranes for the +1 / -1 sides and no BN.
+    """
+
+    def __init__(
+        self,
+        d_model: int,
+        num_heads: int,
+        num_steps: int,
+        beta: float,
+        threshold: float = 1.0,
+        ternary_threshold_neg: float = -4.0,
+        attn_scale: float | None = None,
+        attn_threshold: float = 1.0,
+    ):
+        super().__init__(d_model, num_heads, num_steps, beta, threshold)
+        for name in ("q", "k"):
+            setattr(self, f"{name}_proj", nn.Linear(d_model, d_model, bias=False))
+            setattr(self, f"{name}_bn", TokenBatchNorm(d_model))
+            setattr(
+                self,
+                f"{name}_tsn",
+                TernaryLeaky(beta=beta, threshold_pos=threshold, threshold_neg=ternary_threshold_neg),
+            )
+        self.v_proj = nn.Linear(d_model, d_model)
+        self.scale = Scale(attn_scale) if attn_scale is not None else None
+        # In place: the map Q K^T of one step is a temporary that only this neuron reads.
+        self.attn_lif = BinaryLeaky(beta=beta, threshold=attn_threshold, inplace=True)
+
+    def _ternary(self, name: str, x: torch.Tensor) -> torch.Tensor:
+        proj, bn, tsn = (getattr(self, f"{name}_{part}") for part in ("proj", "bn", "tsn"))
+        return split_heads(step_over_time(tsn, bn(proj(x)), self.num_steps), self.num_heads)
+
+    def forward(self, xq: torch.Tensor, xkv: torch.Tensor) -> torch.Tensor:
+        T = self.num_steps
+        q = self._ternary("q", xq).unflatten(0, (T, -1))
+        k_t = self._ternary("k", xkv).transpose(-2, -1).unflatten(0, (T, -1))
+        v = split_heads(self.v_proj(xkv), self.num_heads).unflatten(0, (T, -1))
+        mixed = []
+        for t in range(T):
+            score = q[t] @ k_t[t]
+            if self.scale is not None:
+                score = self.scale(score)
+            attn, _ = self.attn_lif(score)
+            mixed.append(attn @ v[t])
+        return self._project_out(torch.stack(mixed).flatten(0, 1))

@@ -1,0 +1,85 @@
+"""Bernoulli rate coding of images into spike trains (the paper's Section 3.2 input encoding)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class BernoulliRateEncoder(nn.Module):
+    """Encode images as T independent Bernoulli spike trains.
+
+    ``encoder(x)`` with ``x`` of shape ``(B, ...)`` returns float spikes in {0, 1} of shape
+    ``(T*B, ...)``: step t occupies rows ``t*B .. t*B+B-1`` (the time-batched layout the spiking
+    nets use). Each element fires at each step independently with probability equal to its
+    intensity, as ``snntorch.spikegen.rate`` does: ``x / 255`` for a raw uint8 image (the nets'
+    input), ``x`` itself for float intensities in [0, 1].
+
+    Randomness: by default the global torch RNG (so ``torch.manual_seed`` makes training
+    reproducible). ``seed(s)`` switches to a private ``torch.Generator`` seeded with ``s``, so
+    evaluation rollouts give the same spikes, and hence the same actions, for the same seed
+    whatever else used the global RNG; ``seed(None)`` goes back to the global RNG.
+    """
+
+    def __init__(self, num_steps: int):
+        super().__init__()
+        if num_steps < 1:
+            raise ValueError(f"num_steps must be >= 1, got {num_steps}")
+        self.num_steps = int(num_steps)
+        self.generator: torch.Generator | None = None
+        self._seed: int | None = None
+
+    def extra_repr(self) -> str:
+        return f"num_steps={self.num_steps}, seed={self._seed}"
+
+    def seed(self, seed: int | None) -> None:
+        """Use a private generator seeded with ``seed`` (``None``: the global RNG)."""
+        self._seed = seed
+        self.generator = None
+        if seed is not None:
+            self.generator = torch.Generator()
+            self.generator.manual_seed(int(seed))
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        """Spikes (float32, {0, 1}) ``[T*B, ...]`` from a raw uint8 image or float intensities in [0, 1]."""
+        if image.dtype == torch.uint8:
+            return self._encode_uint8(image)
+        return self._encode_intensity(image)
+
+    def _encode_uint8(self, image: torch.Tensor) -> torch.Tensor:
+        # Spike iff a uniform 32-bit integer r (signed) is below x * (2^32 - 1) / 255 - 2^31:
+        # P = x / 255 * (1 - 2^-32), finer than a float32 uniform's 2^-24 grid, from half the
+        # random draws (two 32-bit samples per 64-bit draw): about twice as fast as torch.rand.
+        threshold = (image.to(torch.int64) * _UINT8_STEP - 2**31).to(torch.int32)
+        count = self.num_steps * image.numel()
+        gen = self.generator
+        device = gen.device if gen is not None else image.device
+        bits = torch.empty((count + 1) // 2, dtype=torch.int64, device=device)
+        bits.random_(-(2**63), 2**63 - 1, generator=gen)
+        draws = bits.view(torch.int32)[:count].view(self.num_steps, *image.shape).to(image.device)
+        spikes = torch.empty(draws.shape, dtype=torch.float32, device=image.device)
+        return torch.lt(draws, threshold, out=spikes).flatten(0, 1)
+
+    def _encode_intensity(self, intensity: torch.Tensor) -> torch.Tensor:
+        shape = (self.num_steps, *intensity.shape)
+        gen = self.generator
+        device = gen.device if gen is not None else intensity.device
+        uniform = torch.rand(shape, generator=gen, device=device, dtype=intensity.dtype).to(intensity.device)
+        # Comparison written into the uniform buffer: one [T, B, ...] allocation, not three.
+        return torch.lt(uniform, intensity, out=uniform).flatten(0, 1)
+
+
+_UINT8_STEP = 16843009  # (2**32 - 1) / 255, exactly
+
+
+def seed_encoders(model: nn.Module, seed: int | None) -> int:
+    """Seed every rate encoder inside ``model`` (see ``BernoulliRateEncoder.seed``); return how many.
+
+    A no-op (returns 0) for non-spiking models, so callers need not check the variant.
+    """
+    count = 0
+    for module in model.modules():
+        if isinstance(module, BernoulliRateEncoder):
+            module.seed(seed)
+            count += 1
+    return count
