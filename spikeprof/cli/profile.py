@@ -1,9 +1,200 @@
-"""CLI commands of the profile area (filled in by its issue)."""
+"""`spikeprof profile` (per-layer densities, op counts, energy over greedy rollouts) and `spikeprof check`.
+
+Exit codes: 0 success; 1 ``check`` found values beyond tolerance, or profiling failed; 2 bad
+input (missing/corrupt checkpoint or baseline, unknown choice, a model or layer absent from the
+baseline).
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
+
+from spikeprof.cli._common import fail, user_errors
+from spikeprof.errors import SpikeprofError
+
+EXIT_MOVED = 1
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to ``app``."""
+    app.command()(profile)
+    app.command()(check)
+
+
+_TABLE_HELP = "Energy table: fp32 | fp16 | int32 | int8 | FILE.json  [default: fp32]"
+
+
+def _load_models(checkpoints: list[Path], env: str | None, device: str):
+    from spikeprof import checkpoint
+    from spikeprof.errors import check_choice
+    from spikeprof.presets import SCENARIOS
+
+    if env is not None:
+        check_choice("env", env, SCENARIOS)
+    if device not in ("cpu", "cuda"):
+        raise SpikeprofError(f"unknown device {device!r}; valid choices: cpu, cuda")
+    names = [path.stem for path in checkpoints]
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        raise SpikeprofError(f"checkpoints must have distinct file names; repeated: {', '.join(duplicates)}")
+    loaded = []
+    for path in checkpoints:
+        model, info = checkpoint.load(path, map_location=device)
+        scenario = env or info["scenario"]
+        if scenario != info["scenario"]:
+            typer.echo(
+                f"note: {path.name} was trained on {info['scenario']}; profiling it on {scenario}", err=True
+            )
+        loaded.append((path.stem, model, info, scenario))
+    return loaded
+
+
+def _profile_all(loaded, episodes: int, seed: int, device: str, progress: bool):
+    from spikeprof.profiler.rollouts import profile_rollouts
+
+    runs = []
+    for name, model, info, scenario in loaded:
+        if progress:
+            typer.echo(f"profiling {name} ({info['variant']}) on {scenario}, {episodes} episodes", err=True)
+        runs.append(
+            profile_rollouts(
+                model,
+                name=name,
+                scenario=scenario,
+                preset=info["preset"],
+                episodes=episodes,
+                seed=seed,
+                device=device,
+                progress=progress,
+                meta=info["meta"],
+            )
+        )
+    return runs
+
+
+def profile(
+    checkpoints: list[Path] = typer.Argument(..., help="Checkpoints (.pt) to profile and compare."),
+    env: str | None = typer.Option(None, help="highway | roundabout  [default: each checkpoint's]"),
+    episodes: int = typer.Option(20, help="Greedy episodes per model; episode i resets with seed + i."),
+    seed: int = typer.Option(0, help="Seed of the first episode (environment and rate encoder)."),
+    out: Path = typer.Option(..., "--out", help="Report folder (created if its parent exists)."),
+    energy_table: str | None = typer.Option(None, "--energy-table", help=_TABLE_HELP),
+    e_mac: float | None = typer.Option(None, "--e-mac", help="User table: pJ per MAC (with --e-ac)."),
+    e_ac: float | None = typer.Option(None, "--e-ac", help="User table: pJ per accumulate (with --e-mac)."),
+    formats: list[str] = typer.Option([], "--format", help="Extra outputs: json | md (repeatable)."),
+    device: str = typer.Option("cpu", help="cpu | cuda"),
+) -> None:
+    """Profile checkpoints over greedy rollouts: layers.csv, timesteps.csv, summary.csv/json and PNGs."""
+    with user_errors():
+        from spikeprof.energy import resolve_table
+        from spikeprof.errors import check_choice, check_positive
+        from spikeprof.report import FORMATS, write_report
+
+        check_positive("episodes", episodes)
+        if seed < 0:
+            raise SpikeprofError(f"--seed must be a non-negative integer, got {seed}")
+        for fmt in formats:
+            check_choice("format", fmt, FORMATS)
+        table = resolve_table(energy_table, e_mac, e_ac)
+        out = out.expanduser()
+        if not out.parent.resolve().is_dir():
+            raise SpikeprofError(f"output folder's parent does not exist: {out.parent.resolve()}")
+        if out.exists() and not out.is_dir():
+            raise SpikeprofError(f"--out is a file, not a folder: {out}")
+        loaded = _load_models(checkpoints, env, device)
+        runs = _profile_all(loaded, episodes, seed, device, progress=True)
+        out.mkdir(exist_ok=True)
+        run_info = {
+            "seed": seed,
+            "episodes": episodes,
+            "env": env,
+            "checkpoints": [str(p) for p in checkpoints],
+        }
+        written = write_report(out, runs, table, formats=formats, run_info=run_info)
+        for run in runs:
+            res = run.result
+            density = f"{100 * res.density:.2f} %" if res.neuron_layers else "-"
+            typer.echo(
+                f"{run.name}: {run.variant}, return {run.summary['return_mean']:.2f}, density {density}, "
+                f"{run.decisions} decisions, unclassified ops {len(res.unclassified)}"
+            )
+        typer.echo(f"wrote {len(written)} files to {out}")
+
+
+def check(
+    checkpoints: list[Path] = typer.Argument(..., help="Checkpoints (.pt) to check."),
+    baseline: Path = typer.Option(..., "--baseline", help="Baseline JSON (see --write-baseline)."),
+    rtol: float = typer.Option(0.05, help="Relative tolerance for every watched density and energy."),
+    write_baseline: bool = typer.Option(False, "--write-baseline", help="Create or refresh the baseline."),
+    episodes: int | None = typer.Option(None, help="With --write-baseline: episodes  [default: 20]"),
+    seed: int | None = typer.Option(None, help="With --write-baseline: seed  [default: 0]"),
+    env: str | None = typer.Option(
+        None, help="With --write-baseline: scenario  [default: each checkpoint's]"
+    ),
+    energy_table: str | None = typer.Option(
+        None, "--energy-table", help="With --write-baseline: " + _TABLE_HELP
+    ),
+    device: str = typer.Option("cpu", help="cpu | cuda"),
+) -> None:
+    """CI gate: re-profile with the baseline's seed and episodes; exit 1 if a density or energy moved."""
+    import math
+
+    with user_errors():
+        from spikeprof import baseline as gate
+        from spikeprof.energy import resolve_table
+
+        if not (math.isfinite(rtol) and rtol >= 0):
+            raise SpikeprofError(f"rtol must be a finite number >= 0, got {rtol}")
+        if write_baseline:
+            episodes = 20 if episodes is None else episodes
+            seed = 0 if seed is None else seed
+            if episodes < 1:
+                raise SpikeprofError(f"episodes must be positive, got {episodes}")
+            if seed < 0:
+                raise SpikeprofError(f"--seed must be a non-negative integer, got {seed}")
+            if not baseline.expanduser().resolve().parent.is_dir():
+                raise SpikeprofError(
+                    f"output folder does not exist: {baseline.expanduser().resolve().parent}"
+                )
+            table = resolve_table(energy_table)
+            runs = _run_gate_profiles(checkpoints, env, episodes, seed, device)
+            gate.write_baseline(baseline, runs, table, seed=seed, episodes=episodes, env=env)
+            typer.echo(f"wrote baseline {baseline}: {len(runs)} models, seed {seed}, {episodes} episodes")
+            return
+        given = [
+            flag
+            for flag, value in (
+                ("--episodes", episodes),
+                ("--seed", seed),
+                ("--env", env),
+                ("--energy-table", energy_table),
+            )
+            if value is not None
+        ]
+        if given:
+            raise SpikeprofError(
+                f"{', '.join(given)} only go with --write-baseline; check uses the baseline's"
+            )
+        base = gate.read_baseline(baseline)
+        runs = _run_gate_profiles(checkpoints, base.env, base.episodes, base.seed, device)
+        changes = gate.compare(base, runs, rtol)
+        if changes:
+            typer.echo(gate.format_changes(changes, rtol))
+            raise typer.Exit(EXIT_MOVED)
+        watched = sum(len(base.models[run.name]["layers"]) for run in runs)
+        typer.echo(f"OK: {len(runs)} models, {watched} layers within rtol {rtol:g} of {baseline}")
+
+
+def _run_gate_profiles(checkpoints, env, episodes, seed, device):
+    """Profile for the gate: bad input stays exit 2; any other failure fails the gate (exit 1)."""
+    loaded = _load_models(checkpoints, env, device)
+    try:
+        return _profile_all(loaded, episodes, seed, device, progress=False)
+    except SpikeprofError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the gate must fail, loudly, on any error
+        raise fail(
+            f"profiling failed, so the gate fails: {type(exc).__name__}: {exc}", code=EXIT_MOVED
+        ) from exc

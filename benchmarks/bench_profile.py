@@ -1,0 +1,210 @@
+"""Profiler overhead on seeded greedy rollouts, and a side-by-side with NeuroBench's SynapticOperations.
+
+For each variant: the same seeded episodes are played with and without the profiler (same
+actions: checked), alternating, best of ``--repeats``; the overhead is reported in % of the
+plain rollout time and per forward. Then the observations of those episodes are fed, with the
+same encoder seed, to (a) spikeprof's profiler and (b) NeuroBench 2.3's SynapticOperations
+(``pip install --no-deps neurobench==2.3.0``; skipped if absent), timing both and printing
+their per-decision counts side by side.
+
+Models are built untrained from a fixed seed (``torch.manual_seed(0)``) unless ``--checkpoints
+DIR`` holds ``VARIANT.pt`` files. Timings are CPU time of this process (less sensitive than
+wall time to other jobs on a shared machine), still noisy; ratios come from one run.
+Rollout overhead = (profiled forward - plain forward) / (environment step + plain forward),
+per decision.
+
+    python benchmarks/bench_profile.py --episodes 1 --repeats 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import torch
+
+import spikeprof
+from spikeprof import checkpoint, nets
+from spikeprof.encoding import seed_encoders
+from spikeprof.profiler import profile
+from spikeprof.rollout import greedy_policy, run_episodes
+
+# CPU time of this process: far less sensitive than wall time to other jobs on a shared machine.
+CLOCK = time.process_time
+
+
+def build(variant: str, scenario: str, preset: str, checkpoints: Path | None):
+    if checkpoints is not None and (checkpoints / f"{variant}.pt").is_file():
+        model, info = checkpoint.load(checkpoints / f"{variant}.pt")
+        return model, f"checkpoint {info['scenario']}/{info['preset']}"
+    modalities = ("bev_stack",) if variant == "dqn-4frame" else ("bev", "lidar", "heading", "speed")
+    space = spikeprof.make_env(scenario, preset, modalities=modalities).observation_space
+    torch.manual_seed(0)
+    return nets.build(variant, space).eval(), "untrained, seed 0"
+
+
+class TimedPolicy:
+    """Wraps a policy and adds up the CPU time of its calls (the forward, incl. any profiling)."""
+
+    def __init__(self, policy):
+        self.policy, self.input_keys, self.seconds = policy, policy.input_keys, 0.0
+
+    def reset(self, seed):
+        self.policy.reset(seed)
+
+    def __call__(self, obs):
+        start = CLOCK()
+        action = self.policy(obs)
+        self.seconds += CLOCK() - start
+        return action
+
+
+def timed_rollouts(model, scenario, preset, episodes, seed, profiled: bool, env):
+    """(total s, policy s, episode stats) of the same seeded episodes, with or without the profiler."""
+    policy = TimedPolicy(greedy_policy(model, seed=seed))
+    start = CLOCK()
+    if profiled:
+        with profile(model) as prof:
+            stats = run_episodes(policy, scenario, preset, episodes, seed, env=env)
+        prof.result()
+    else:
+        stats = run_episodes(policy, scenario, preset, episodes, seed, env=env)
+    return CLOCK() - start, policy.seconds, stats
+
+
+def collect_observations(model, scenario, preset, seed, env, limit):
+    policy = greedy_policy(model, seed=seed)
+    observations = []
+
+    def recording(obs):
+        if len(observations) < limit:
+            observations.append({k: torch.from_numpy(obs[k])[None] for k in policy.input_keys})
+        return policy(obs)
+
+    recording.input_keys = policy.input_keys
+    run_episodes(recording, scenario, preset, 1, seed, env=env)
+    return observations
+
+
+def spikeprof_counts(model, observations, seed):
+    seed_encoders(model, seed)
+    start = CLOCK()
+    with torch.no_grad(), profile(model) as prof:
+        for obs in observations:
+            model(obs)
+        result = prof.result()
+    elapsed = CLOCK() - start
+    n = len(observations)
+    return elapsed, {
+        "dense": result.total("dense_macs") / n,
+        "macs": result.total("macs") / n,
+        "acs": result.total("acs") / n,
+    }
+
+
+def neurobench_counts(model, observations, seed):
+    try:
+        from neurobench.metrics.workload import SynapticOperations
+        from neurobench.models import TorchModel
+    except ImportError:
+        return None
+    seed_encoders(model, seed)
+    start = CLOCK()
+    wrapped = TorchModel(model)
+    wrapped.register_hooks()
+    metric = SynapticOperations()
+    with torch.no_grad():
+        for obs in observations:
+            preds = wrapped(obs)
+            metric(wrapped, preds, (torch.zeros(1), None))  # one sample per call
+            wrapped.reset_hooks()
+    counts = metric.compute()
+    wrapped.cleanup_hooks()
+    elapsed = CLOCK() - start
+    return elapsed, {
+        "dense": counts["Dense"],
+        "macs": counts["Effective_MACs"],
+        "acs": counts["Effective_ACs"],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variants", nargs="+", default=["ann", "ssa", "ttsa"], choices=nets.VARIANTS)
+    parser.add_argument("--scenario", default="highway")
+    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--checkpoints", type=Path, default=None)
+    parser.add_argument(
+        "--forwards", type=int, default=20, help="Observations for the NeuroBench comparison."
+    )
+    args = parser.parse_args()
+    torch.set_num_threads(1)  # steadier timings on a shared machine
+    print(
+        f"torch {torch.__version__}, 1 thread, {args.scenario}/{args.preset}, {args.episodes} episode(s), "
+        f"best of {args.repeats}"
+    )
+    print(
+        f"{'variant':10s} {'model':18s} {'decisions':>9s} {'env ms':>7s} {'fwd ms':>7s} {'prof fwd ms':>11s} "
+        f"{'rollout overhead':>16s} same-actions"
+    )
+    comparisons = []
+    for variant in args.variants:
+        model, origin = build(variant, args.scenario, args.preset, args.checkpoints)
+        keys = tuple(model.input_keys)
+        env = spikeprof.make_env(args.scenario, args.preset, modalities=keys)
+        timed_rollouts(model, args.scenario, args.preset, 1, args.seed, True, env)  # warm-up (imports)
+        env_s, fwd, stats = [], {False: [], True: []}, {}
+        for _ in range(args.repeats):
+            for flag in (False, True):
+                total, policy_s, episode_stats = timed_rollouts(
+                    model, args.scenario, args.preset, args.episodes, args.seed, flag, env
+                )
+                env_s.append(total - policy_s)
+                fwd[flag].append(policy_s)
+                stats[flag] = episode_stats
+        n = sum(ep.length for ep in stats[False])
+        # The environment does the same work in both runs: use its median; the forward, best of.
+        env_ms = 1e3 * sorted(env_s)[len(env_s) // 2] / n
+        plain_ms, prof_ms = 1e3 * min(fwd[False]) / n, 1e3 * min(fwd[True]) / n
+        overhead = 100 * (prof_ms - plain_ms) / (env_ms + plain_ms)
+        same = "yes" if stats[False] == stats[True] else "NO"
+        print(
+            f"{variant:10s} {origin:18s} {n:9d} {env_ms:7.1f} {plain_ms:7.2f} {prof_ms:11.2f} "
+            f"{overhead:15.1f}% {same}"
+        )
+        observations = collect_observations(model, args.scenario, args.preset, args.seed, env, args.forwards)
+        ours = spikeprof_counts(model, observations, args.seed)
+        theirs = neurobench_counts(model, observations, args.seed)
+        comparisons.append((variant, len(observations), ours, theirs))
+        env.close()
+
+    print("\nSame observations and encoder seed, per decision (dense MACs, effective MACs, ACs) and time:")
+    for variant, n, (t_ours, ours), theirs in comparisons:
+        print(
+            f"{variant:6s} spikeprof  dense {ours['dense']:12.0f}  macs {ours['macs']:12.0f}  "
+            f"acs {ours['acs']:12.0f}  {1e3 * t_ours / n:7.2f} ms/forward"
+        )
+        if theirs is None:
+            print(f"{'':6s} neurobench not installed (pip install --no-deps neurobench==2.3.0)")
+            continue
+        t_nb, nb = theirs
+        print(
+            f"{'':6s} neurobench dense {nb['dense']:12.0f}  macs {nb['macs']:12.0f}  acs {nb['acs']:12.0f}  "
+            f"{1e3 * t_nb / n:7.2f} ms/forward  (neurobench / spikeprof time: {t_nb / t_ours:.2f}x)"
+        )
+    print(
+        "\nWhy counts differ: NeuroBench hooks only nn.Linear/Conv modules, so attention products "
+        "(Q K^T, A V via @ or SDPA) and nn.MultiheadAttention's functional projections are not "
+        "counted; it calls a layer's whole input AC or MAC (one graded value makes it MAC); its "
+        "effective counts skip zero weights and zero inputs of MAC layers; and it ignores bias, "
+        "norms and membrane updates. spikeprof counts every aten product per operand (ternary "
+        "and scaled spikes as ACs) and keeps other arithmetic in separate columns."
+    )
+
+
+if __name__ == "__main__":
+    main()

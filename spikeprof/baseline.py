@@ -1,0 +1,237 @@
+"""The sparsity/energy gate: a baseline file and the comparison ``spikeprof check`` makes against it.
+
+A baseline (JSON, written atomically) records how it was profiled (seed, episodes, scenario
+override, energy table) and, per model, the values the gate watches:
+
+* global: ``density_mean``, ``density_max``, ``energy_pj`` (layerwise), ``energy_pj_paper``;
+* per layer: ``density`` (spiking layers) and ``energy_pj`` (every layer);
+* the unclassified ops (op names) the profiler reported.
+
+All per decision (see ``spikeprof.report``). A value passes when
+``|now - baseline| <= rtol * |baseline|`` (so a baseline of 0 must stay exactly 0).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from spikeprof import energy
+from spikeprof.errors import SpikeprofError
+from spikeprof.profiler.rollouts import RolloutProfile
+from spikeprof.report import atomic_write_text, json_text, layer_rows, summary_rows
+
+FORMAT = "spikeprof-baseline"
+FORMAT_VERSION = 1
+GLOBAL_METRICS = ("density_mean", "density_max", "energy_pj", "energy_pj_paper")
+LAYER_METRICS = ("density", "energy_pj")
+
+
+@dataclass(frozen=True)
+class Baseline:
+    """A parsed baseline file."""
+
+    path: Path
+    seed: int
+    episodes: int
+    env: str | None
+    table: energy.EnergyTable
+    models: dict[str, dict[str, Any]]
+
+
+@dataclass(frozen=True)
+class Change:
+    """A watched value that moved beyond the tolerance (``layer`` is ``""`` for a global value)."""
+
+    model: str
+    layer: str
+    metric: str
+    baseline: float
+    now: float
+
+    @property
+    def relative(self) -> float:
+        if self.baseline == 0:
+            return math.inf if self.now != 0 else 0.0
+        return (self.now - self.baseline) / abs(self.baseline)
+
+
+def _watched(runs: Sequence[RolloutProfile], table: energy.EnergyTable) -> dict[str, dict[str, Any]]:
+    summary = {row["model"]: row for row in summary_rows(runs, table)}
+    layers: dict[str, dict[str, dict[str, float]]] = {run.name: {} for run in runs}
+    for row in layer_rows(runs, table):
+        layers[row["model"]][row["layer"]] = {m: row[m] for m in LAYER_METRICS if row[m] is not None}
+    return {
+        run.name: {
+            "variant": run.variant,
+            "global": {m: summary[run.name][m] for m in GLOBAL_METRICS if summary[run.name][m] is not None},
+            "layers": layers[run.name],
+            "unclassified": sorted({op.op for op in run.result.unclassified}),
+        }
+        for run in runs
+    }
+
+
+def write_baseline(
+    path: Path,
+    runs: Sequence[RolloutProfile],
+    table: energy.EnergyTable,
+    *,
+    seed: int,
+    episodes: int,
+    env: str | None,
+) -> None:
+    """Create or replace the baseline at ``path`` from freshly profiled ``runs``."""
+    document = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "seed": seed,
+        "episodes": episodes,
+        "env": env,
+        "energy_table": {
+            "name": table.name,
+            "e_mac": table.e_mac,
+            "e_ac": table.e_ac,
+            "e_add": table.e_add,
+            "e_mult": table.e_mult,
+        },
+        "models": _watched(runs, table),
+    }
+    atomic_write_text(Path(path), json_text(document))
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def read_baseline(path: Path) -> Baseline:
+    """Parse and validate a baseline; any problem is a one-line ``SpikeprofError``."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SpikeprofError(f"baseline not found: {path} (create it with --write-baseline)") from None
+    except OSError as exc:
+        raise SpikeprofError(f"cannot read baseline {path}: {exc.strerror or exc}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise SpikeprofError(f"baseline {path} is corrupt: not valid JSON ({exc})") from None
+
+    def bad(what: str) -> SpikeprofError:
+        return SpikeprofError(f"baseline {path} is corrupt: {what}")
+
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise bad(f"no {FORMAT!r} marker")
+    version = data.get("format_version")
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise bad("format_version is missing")
+    if version > FORMAT_VERSION:
+        raise SpikeprofError(
+            f"baseline {path} has format {version}, newer than this spikeprof reads ({FORMAT_VERSION})"
+        )
+    seed, episodes, env = data.get("seed"), data.get("episodes"), data.get("env")
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        raise bad("seed is not an integer")
+    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
+        raise bad("episodes is not a positive integer")
+    if env is not None and not isinstance(env, str):
+        raise bad("env is not a string")
+    table_data = data.get("energy_table")
+    if not isinstance(table_data, dict) or not all(
+        _number(table_data.get(k)) for k in ("e_mac", "e_ac", "e_add", "e_mult")
+    ):
+        raise bad("energy_table lacks e_mac, e_ac, e_add or e_mult")
+    table = energy.EnergyTable.custom(
+        table_data["e_mac"],
+        table_data["e_ac"],
+        table_data["e_add"],
+        table_data["e_mult"],
+        name=str(table_data.get("name", "baseline")),
+    )
+    models = data.get("models")
+    if not isinstance(models, dict) or not models:
+        raise bad("no models")
+    for name, model in models.items():
+        if (
+            not isinstance(model, dict)
+            or not isinstance(model.get("global"), dict)
+            or not isinstance(model.get("layers"), dict)
+            or not isinstance(model.get("unclassified"), list)
+        ):
+            raise bad(f"model {name!r} lacks global, layers or unclassified")
+        values = list(model["global"].values())
+        for layer, metrics in model["layers"].items():
+            if not isinstance(metrics, dict):
+                raise bad(f"layer {layer!r} of model {name!r} is not an object")
+            values.extend(metrics.values())
+        if not all(_number(v) for v in values):
+            raise bad(f"model {name!r} has a value that is not a finite number")
+    return Baseline(path, seed, episodes, env, table, models)
+
+
+def _moved(baseline: float, now: float, rtol: float) -> bool:
+    return not abs(now - baseline) <= rtol * abs(baseline)
+
+
+def compare(baseline: Baseline, runs: Sequence[RolloutProfile], rtol: float) -> list[Change]:
+    """Watched values that moved beyond ``rtol``; a model or layer missing on either side is an error."""
+    if not (math.isfinite(rtol) and rtol >= 0):
+        raise SpikeprofError(f"rtol must be a finite number >= 0, got {rtol}")
+    now = _watched(runs, baseline.table)
+    changes = []
+    for name, current in now.items():
+        if name not in baseline.models:
+            known = ", ".join(sorted(baseline.models))
+            raise SpikeprofError(f"model {name!r} is not in baseline {baseline.path} (it has: {known})")
+        base = baseline.models[name]
+        missing = sorted(set(base["layers"]) - set(current["layers"]))
+        extra = sorted(set(current["layers"]) - set(base["layers"]))
+        if missing or extra:
+            parts = ([f"missing now: {', '.join(missing)}"] if missing else []) + (
+                [f"not in the baseline: {', '.join(extra)}"] if extra else []
+            )
+            raise SpikeprofError(
+                f"model {name!r} layers differ from baseline {baseline.path}: {'; '.join(parts)}"
+            )
+        for metric, value in current["global"].items():
+            if metric in base["global"] and _moved(base["global"][metric], value, rtol):
+                changes.append(Change(name, "", metric, base["global"][metric], value))
+        for layer, metrics in current["layers"].items():
+            for metric, value in metrics.items():
+                reference = base["layers"][layer].get(metric)
+                if reference is not None and _moved(reference, value, rtol):
+                    changes.append(Change(name, layer, metric, reference, value))
+        if sorted(current["unclassified"]) != sorted(base["unclassified"]):
+            changes.append(
+                Change(
+                    name,
+                    "(unclassified ops)",
+                    ", ".join(current["unclassified"]) or "none",
+                    float(len(base["unclassified"])),
+                    float(len(current["unclassified"])),
+                )
+            )
+    return changes
+
+
+def format_changes(changes: Sequence[Change], rtol: float) -> str:
+    """A readable table of what moved: model, layer, metric, baseline, now, change."""
+    header = ("model", "layer", "metric", "baseline", "now", "change")
+    rows = [header] + [
+        (
+            c.model,
+            c.layer or "(global)",
+            c.metric,
+            f"{c.baseline:.6g}",
+            f"{c.now:.6g}",
+            "new" if math.isinf(c.relative) else f"{100 * c.relative:+.1f}%",
+        )
+        for c in changes
+    ]
+    widths = [max(len(row[i]) for row in rows) for i in range(len(header))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip() for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return f"{len(changes)} value(s) moved beyond rtol {rtol:g}:\n" + "\n".join(lines)

@@ -1,0 +1,274 @@
+"""The dispatch-level counting mode: sees every aten op run inside the profiled model.
+
+Modelled on ``torch.utils.flop_counter.FlopCounterMode`` and SpikingJelly's ``op_counter``:
+a ``TorchDispatchMode`` receives each aten op after autograd, so Python time loops, custom
+autograd spike functions, functional calls (``@``, ``einsum``, SDPA) and stateful modules all
+just work. The op's handler is looked up once per overload in ``rules`` and cached.
+Ops run outside the model's forward (the caller's own tensor code) are not counted.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator
+from math import prod
+
+import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+
+from spikeprof.errors import SpikeprofError
+from spikeprof.profiler import rules
+from spikeprof.profiler.counters import Counters
+from spikeprof.profiler.scopes import ScopeTracker
+from spikeprof.profiler.synaptic import OperandClassifier, conv_terms, matmul_terms
+
+Handler = Callable[[object, tuple, dict, int], object]
+
+# The dispatch-mode stack, used directly: suspending the mode around every neuron call is hot.
+_stack_len = torch._C._len_torch_dispatch_stack
+_stack_at = torch._C._get_dispatch_stack_at
+_stack_pop = torch._C._pop_torch_dispatch_stack
+_stack_push = torch._C._push_on_torch_dispatch_stack
+
+
+def _numel(x) -> int:
+    if isinstance(x, torch.Tensor):
+        return x.numel()
+    if isinstance(x, (tuple, list)):
+        return sum(_numel(v) for v in x)
+    return 0
+
+
+def _first_tensor(args) -> torch.Tensor | None:
+    for a in args:
+        if isinstance(a, torch.Tensor):
+            return a
+    return None
+
+
+class CountingMode(TorchDispatchMode):
+    """Counts every aten op of the profiled model into ``counters``, by innermost module."""
+
+    def __init__(self, scopes: ScopeTracker, counters: Counters, classifier: OperandClassifier, strict: bool):
+        super().__init__()
+        self.scopes = scopes
+        self.counters = counters
+        self.classifier = classifier
+        self.strict = strict
+        self.paused = False
+        self.unclassified: dict[tuple[int, str], int] = {}
+        self._handlers: dict[object, Handler] = {}
+        self._popped = False
+
+    @classmethod
+    def _should_skip_dynamo(cls) -> bool:
+        # Skips torch's per-op "disable dynamo" wrapper around __torch_dispatch__ (~10 us an op);
+        # the profiler runs eager models, it is not meant to run under torch.compile.
+        return False
+
+    def suspend(self, inside_neuron: bool) -> None:
+        """Stop intercepting ops while a spiking neuron runs (its ops are counted per neuron).
+
+        Only done when this mode is the innermost dispatch mode; otherwise the ops still come
+        here and are skipped by ``_skip_in_neuron``.
+        """
+        if inside_neuron:
+            if not self._popped and self._innermost():
+                _stack_pop(None)
+                self._popped = True
+        elif self._popped:
+            _stack_push(self)
+            self._popped = False
+
+    def _innermost(self) -> bool:
+        n = _stack_len()
+        return n > 0 and _stack_at(n - 1) is self
+
+    @contextlib.contextmanager
+    def outside(self) -> Iterator[None]:
+        """Run bookkeeping ops uncounted, at full speed (popped) when this is the innermost mode."""
+        if not self._popped and self._innermost():
+            _stack_pop(None)
+            try:
+                yield
+            finally:
+                _stack_push(self)
+            return
+        paused, self.paused = self.paused, True
+        try:
+            yield
+        finally:
+            self.paused = paused
+
+    def __exit__(self, *exc):
+        if self._popped:  # an exception inside a neuron left us popped
+            _stack_push(self)
+            self._popped = False
+        return super().__exit__(*exc)
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        stack = self.scopes.stack
+        if self.paused or not stack:
+            return func(*args, **kwargs)
+        handler = self._handlers.get(func)
+        if handler is _run:  # most ops: views, copies, creation
+            return func(*args, **kwargs)
+        if handler is None:
+            handler = self._handlers[func] = self._resolve(func)
+        return handler(func, args, kwargs, stack[-1])
+
+    # -- handler lookup -------------------------------------------------------------------
+
+    def _resolve(self, func) -> Handler:
+        name = rules.base_name(func._overloadpacket.__name__)
+        if name in rules.FREE_OPS:
+            return _run
+        kind = rules.SYNAPTIC.get(name)
+        if kind == "matmul":
+            return self._matmul
+        if kind == "conv":
+            return self._conv
+        if kind == "sdpa":
+            return self._sdpa
+        if name in rules.NORM_OPS:
+            return self._norm_handler(func, name)
+        if name in rules.SOFTMAX_OPS:
+            return self._element_handler(rules.SOFTMAX_OPS[name])
+        if name in rules.SCALE_OPS:
+            return self._scale_or_elementwise(rules.ELEMENT_OPS[name])
+        if name in rules.ELEMENT_OPS:
+            return self._element_handler(rules.ELEMENT_OPS[name])
+        if name in rules.REDUCE_OPS:
+            return self._element_handler(rules.REDUCE_OPS[name])
+        if torch._C._dispatch_has_kernel_for_dispatch_key(func.name(), "CompositeImplicitAutograd"):
+            return self._decompose
+        return self._unclassified
+
+    # -- handlers ---------------------------------------------------------------------------
+
+    def _decompose(self, func, args, kwargs, layer):
+        with self:
+            return func.decompose(*args, **kwargs)
+
+    def _unclassified(self, func, args, kwargs, layer):
+        name = func._overloadpacket.__name__
+        if self.strict:
+            raise SpikeprofError(
+                f"op aten.{name} in layer {self.scopes.names[layer]!r} has no counting rule (strict mode)"
+            )
+        key = (layer, name)
+        self.unclassified[key] = self.unclassified.get(key, 0) + 1
+        return func(*args, **kwargs)
+
+    def _skip_in_neuron(self, column: str) -> bool:
+        # A neuron's own elementwise ops emulate its membrane update, counted per neuron instead.
+        return self.scopes.neuron_depth > 0 and column in (rules.ELEMENTWISE, rules.SCALE)
+
+    def _element_handler(self, cost: rules.ElementCost) -> Handler:
+        counters = self.counters
+        column, adds, mults, basis_in = cost.column, cost.adds, cost.mults, cost.basis == "in"
+
+        def handle(func, args, kwargs, layer):
+            out = func(*args, **kwargs)
+            if not self._skip_in_neuron(column):
+                n = _numel(_first_tensor(args)) if basis_in else _numel(out)
+                counters.add_other(layer, column, adds * n, mults * n)
+            return out
+
+        return handle
+
+    def _scale_or_elementwise(self, elementwise: rules.ElementCost) -> Handler:
+        counters = self.counters
+
+        def handle(func, args, kwargs, layer):
+            out = func(*args, **kwargs)
+            scalar = any(not isinstance(a, torch.Tensor) or a.numel() == 1 for a in args[:2])
+            column = rules.SCALE if scalar else rules.ELEMENTWISE
+            if not self._skip_in_neuron(column):
+                n = _numel(out)
+                counters.add_other(layer, column, elementwise.adds * n, elementwise.mults * n)
+            return out
+
+        return handle
+
+    def _norm_handler(self, func, name: str) -> Handler:
+        cost = rules.NORM_OPS[name]
+        counters = self.counters
+        arg_names = [a.name for a in func._schema.arguments]
+        # Batch norm: eval or train cost from the call's ``training`` flag.
+        training_arg = arg_names.index("training") if "training" in arg_names else None
+
+        def handle(func, args, kwargs, layer):
+            out = func(*args, **kwargs)
+            c = cost
+            if training_arg is not None and len(args) > training_arg and not args[training_arg]:
+                c = rules.BATCH_NORM_EVAL
+            n = args[0].numel()
+            counters.add_other(layer, rules.NORM, c.adds * n, c.mults * n)
+            return out
+
+        return handle
+
+    def _matmul(self, func, args, kwargs, layer):
+        out = func(*args, **kwargs)
+        name = func._overloadpacket.__name__.rstrip("_")
+        c = self.counters
+        if name in ("mm", "bmm", "mv", "dot"):
+            a, b = args[0], args[1]
+        else:  # addmm / baddbmm / addmv: (bias, a, b); bias add is elementwise, alpha/beta scale
+            a, b = args[1], args[2]
+            c.add_other(layer, rules.ELEMENTWISE, out.numel(), 0)
+            if kwargs.get("alpha", 1) != 1 or kwargs.get("beta", 1) not in (0, 1):
+                c.add_other(layer, rules.SCALE, 0, out.numel())
+        if name == "dot":
+            a, b = a.unsqueeze(0), b.unsqueeze(1)
+        if b.dim() == 1:  # mv / addmv
+            b = b.unsqueeze(1)
+        if a.dim() == 2:
+            a, b = a.unsqueeze(0), b.unsqueeze(0)
+        c.add_synaptic(layer, matmul_terms(a, b, self.classifier))
+        return out
+
+    def _conv(self, func, args, kwargs, layer):
+        out = func(*args, **kwargs)
+        x, w, bias, stride, padding, dilation, transposed = args[:7]
+        groups = args[8] if len(args) > 8 else kwargs.get("groups", 1)
+        c = self.counters
+        terms = conv_terms(x, w, out, stride, padding, dilation, transposed, groups, self.classifier)
+        c.add_synaptic(layer, terms)
+        if bias is not None:
+            c.add_other(layer, rules.ELEMENTWISE, out.numel(), 0)
+        return out
+
+    def _sdpa(self, func, args, kwargs, layer):
+        """Fused attention ``softmax(Q K^T * scale + mask) V``: two products, softmax, scale, mask add.
+
+        The softmax output is taken as dense (never a spike tensor). Dropout is not counted.
+        """
+        out = func(*args, **kwargs)
+        q, k, v = args[:3]
+        if k.shape[-3:-2] != q.shape[-3:-2] and k.dim() >= 3:  # grouped-query attention: repeat kv heads
+            rep = q.shape[-3] // k.shape[-3]
+            k, v = k.repeat_interleave(rep, dim=-3), v.repeat_interleave(rep, dim=-3)
+        length, dim, source = q.shape[-2], q.shape[-1], k.shape[-2]
+        batch = prod(q.shape[:-2])
+        qb = q.reshape(batch, length, dim)
+        kb = k.reshape(batch, source, dim).transpose(1, 2)
+        vb = v.reshape(batch, source, v.shape[-1])
+        c = self.counters
+        c.add_synaptic(layer, matmul_terms(qb, kb, self.classifier))
+        c.add_synaptic(layer, matmul_terms(None, vb, self.classifier, a_shape=(batch, length, source)))
+        scores = batch * length * source
+        softmax = rules.SOFTMAX_OPS["_softmax"]
+        c.add_other(layer, rules.SOFTMAX, softmax.adds * scores, softmax.mults * scores)
+        c.add_other(layer, rules.SCALE, 0, scores)
+        positional_mask = args[3] if len(args) > 3 and isinstance(args[3], torch.Tensor) else None
+        mask = kwargs.get("attn_mask", positional_mask)
+        if mask is not None:
+            c.add_other(layer, rules.ELEMENTWISE, scores, 0)
+        return out
+
+
+def _run(func, args, kwargs, layer):
+    return func(*args, **kwargs)

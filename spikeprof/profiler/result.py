@@ -1,0 +1,151 @@
+"""What a profiling run counted: per-layer and per-time-step totals, exact integers.
+
+All counts are totals over every call made while the profiler was active (a shared module's
+calls add up in its one row); divide by ``ProfileResult.forwards`` for per-forward (per
+decision) figures. Ops are attributed to the innermost running module, so the rows of a
+result partition the model's work: summing a column over layers gives the model total.
+
+* ``dense_macs``: multiply-accumulates of the dense computation (fvcore's convention: one
+  MAC per multiply-add, padding positions included); FLOPs would be 2 x this, not reported.
+* ``macs``: the MACs actually needed (ops with no spike operand); ``acs``: accumulates driven
+  by spike operands (value-aware, see ``spikeprof.profiler.synaptic``). A spiking net's
+  stateless layers run over all T steps, so its counts already include T.
+* ``norm_ops``, ``softmax_ops``, ``scale_ops``, ``neuron_ops``, ``elementwise_ops``: other
+  arithmetic in elementary operations (adds + multiplies; costs per op in ``rules`` and
+  ``spikes``); ``other_adds`` / ``other_mults`` split their sum for the energy model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+
+def _ratio(num: int, den: int) -> float:
+    return num / den if den else math.nan
+
+
+@dataclass(frozen=True)
+class StepProfile:
+    """Spike counts of one neuron layer at time step ``t``, summed over sequences and batch."""
+
+    t: int
+    neuron_outputs: int
+    spikes_pos: int
+    spikes_neg: int
+
+    @property
+    def density(self) -> float:
+        """Fraction of outputs that are non-zero (+1 or -1)."""
+        return _ratio(self.spikes_pos + self.spikes_neg, self.neuron_outputs)
+
+    @property
+    def pos_rate(self) -> float:
+        return _ratio(self.spikes_pos, self.neuron_outputs)
+
+    @property
+    def neg_rate(self) -> float:
+        return _ratio(self.spikes_neg, self.neuron_outputs)
+
+
+@dataclass(frozen=True)
+class LayerProfile:
+    """Totals for one module (by fully-qualified name), over all its calls."""
+
+    name: str
+    kind: str  # the module's class name
+    spike_kind: str | None  # "binary" / "ternary" for spiking neurons, else None
+    calls: int
+    dense_macs: int = 0
+    macs: int = 0
+    acs: int = 0
+    synaptic_ops: int = 0  # how many matmul/conv/attention ops were counted
+    input_nnz: int = 0
+    input_numel: int = 0
+    norm_ops: int = 0
+    softmax_ops: int = 0
+    scale_ops: int = 0
+    neuron_ops: int = 0
+    elementwise_ops: int = 0
+    other_adds: int = 0
+    other_mults: int = 0
+    neuron_outputs: int = 0
+    spikes_pos: int = 0
+    spikes_neg: int = 0
+    steps: tuple[StepProfile, ...] = field(default=())
+
+    @property
+    def other_ops(self) -> int:
+        return self.other_adds + self.other_mults
+
+    @property
+    def is_neuron(self) -> bool:
+        return self.spike_kind is not None
+
+    @property
+    def neurons(self) -> float:
+        """Outputs per call (layer size x batch); NaN for non-neuron layers."""
+        return _ratio(self.neuron_outputs, self.calls) if self.is_neuron else math.nan
+
+    @property
+    def density(self) -> float:
+        """Output spike density ``count_nonzero / numel`` over all calls; NaN for non-neurons."""
+        return _ratio(self.spikes_pos + self.spikes_neg, self.neuron_outputs)
+
+    @property
+    def pos_rate(self) -> float:
+        return _ratio(self.spikes_pos, self.neuron_outputs)
+
+    @property
+    def neg_rate(self) -> float:
+        return _ratio(self.spikes_neg, self.neuron_outputs)
+
+    @property
+    def input_density(self) -> float:
+        """Non-zero fraction of the activation operands of this layer's synaptic ops; NaN if none."""
+        return _ratio(self.input_nnz, self.input_numel)
+
+
+@dataclass(frozen=True)
+class UnclassifiedOp:
+    """An aten op with no counting rule: it ran and is *not* in any count."""
+
+    layer: str
+    op: str
+    calls: int
+
+
+@dataclass(frozen=True)
+class ProfileResult:
+    """Everything one profiler counted for one model."""
+
+    model: str
+    forwards: int
+    layers: tuple[LayerProfile, ...]
+    unclassified: tuple[UnclassifiedOp, ...] = ()
+
+    def layer(self, name: str) -> LayerProfile:
+        for layer in self.layers:
+            if layer.name == name:
+                return layer
+        raise KeyError(f"no layer {name!r}; layers: {', '.join(lay.name for lay in self.layers)}")
+
+    def total(self, column: str) -> int:
+        """Sum of an integer column over all layers (e.g. ``"acs"``)."""
+        return sum(getattr(layer, column) for layer in self.layers)
+
+    @property
+    def neuron_layers(self) -> tuple[LayerProfile, ...]:
+        return tuple(layer for layer in self.layers if layer.is_neuron)
+
+    @property
+    def density(self) -> float:
+        """Global spike density: all non-zero spikes / all neuron outputs, every layer and step."""
+        spikes = sum(lay.spikes_pos + lay.spikes_neg for lay in self.neuron_layers)
+        return _ratio(spikes, sum(lay.neuron_outputs for lay in self.neuron_layers))
+
+    @property
+    def density_max(self) -> float:
+        """Highest per-layer spike density (the worst case the paper quotes); NaN without neurons."""
+        densities = [lay.density for lay in self.neuron_layers if lay.neuron_outputs]
+        return max(densities) if densities else math.nan

@@ -1,0 +1,82 @@
+"""Profile a trained agent over greedy evaluation rollouts (the numbers ``spikeprof profile`` reports)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from torch import nn
+
+from spikeprof.errors import SpikeprofError
+from spikeprof.profiler import ProfileResult, profile
+from spikeprof.rollout import EpisodeStats, greedy_policy, run_episodes, summarize
+
+
+@dataclass(frozen=True)
+class RolloutProfile:
+    """One model profiled over ``episodes`` greedy episodes (episode i resets with ``seed + i``).
+
+    ``result`` holds totals over all decisions; ``decisions`` (= forwards of the model, one per
+    environment step) normalises them per decision.
+    """
+
+    name: str
+    variant: str
+    scenario: str
+    preset: str
+    num_steps: int
+    seed: int
+    episodes: tuple[EpisodeStats, ...]
+    result: ProfileResult
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def decisions(self) -> int:
+        return sum(ep.length for ep in self.episodes)
+
+    @property
+    def summary(self) -> dict[str, float]:
+        """Episode statistics (see ``spikeprof.rollout.summarize``)."""
+        return summarize(self.episodes)
+
+
+def profile_rollouts(
+    model: nn.Module,
+    *,
+    name: str,
+    scenario: str,
+    preset: str,
+    episodes: int,
+    seed: int,
+    device: str = "cpu",
+    progress: bool = False,
+    meta: dict[str, Any] | None = None,
+) -> RolloutProfile:
+    """Run greedy episodes of ``model`` with the profiler on; every forward is one decision.
+
+    Raises ``SpikeprofError`` if the profiler did not see exactly one forward per decision
+    (a model that bypasses its own ``forward`` would otherwise be under-counted silently).
+    """
+    policy = greedy_policy(model, device=device, seed=seed)
+    try:
+        with profile(policy.model) as prof:
+            stats = run_episodes(policy, scenario, preset, episodes, seed, progress=progress)
+    finally:
+        policy.release()
+    result = prof.result()
+    decisions = sum(ep.length for ep in stats)
+    if result.forwards != decisions:
+        raise SpikeprofError(
+            f"model {name!r}: the profiler saw {result.forwards} forwards for {decisions} decisions"
+        )
+    return RolloutProfile(
+        name=name,
+        variant=str(getattr(model, "variant", type(model).__name__)),
+        scenario=scenario,
+        preset=preset,
+        num_steps=int(getattr(model, "num_steps", 1)),
+        seed=seed,
+        episodes=tuple(stats),
+        result=result,
+        meta=dict(meta or {}),
+    )

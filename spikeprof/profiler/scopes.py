@@ -1,0 +1,106 @@
+"""Which module is running: a stack of fully-qualified module names, kept by forward hooks.
+
+Every module of the profiled model gets a forward pre-hook (push) and an ``always_call``
+forward hook (pop), so an op is attributed to the innermost running module, by its
+``named_modules()`` name (the root is ``"(root)"``). A module reachable under several names
+(shared) is registered once under its first name, so all its calls add up in one row.
+
+Time steps. A spiking neuron's time index ``t`` is the number of times that neuron module has
+been called since the current *sequence* started. With ``sequence="forward"`` (default) a
+sequence is one call of the root model: right for nets that loop over T inside ``forward``
+and call each per-step neuron T times in time order (spikeprof's nets, most snnTorch
+tutorials' ``Net.forward``). With ``sequence="manual"`` the caller marks sequence starts with
+``Profiler.new_sequence()``: right for a user loop ``for t in range(T): spk, mem = net(x[t])``
+that calls the root once per step.
+"""
+
+from __future__ import annotations
+
+from torch import nn
+
+ROOT_NAME = "(root)"
+
+
+class ScopeTracker:
+    """Module-name stack, per-module call counts and per-sequence neuron step counters."""
+
+    def __init__(self, model: nn.Module, neuron_kinds: dict[int, str], sequence: str):
+        self.modules: list[nn.Module] = []
+        self.names: list[str] = []
+        for name, module in model.named_modules():
+            self.names.append(name or ROOT_NAME)
+            self.modules.append(module)
+        self.neuron_kinds = neuron_kinds  # module index -> "binary" | "ternary"
+        self.sequence = sequence
+        self.stack: list[int] = []
+        self.neuron_depth = 0  # > 0 while inside a spiking neuron (its ops are membrane updates)
+        # Called with True when the innermost running module becomes a spiking neuron, False when
+        # it stops being one: lets the profiler stop intercepting a neuron's own (uncounted) ops.
+        self.on_neuron_scope = None
+        self.on_root_exit = None  # called when a call of the root module returns
+        self.on_neuron_output = None  # called as (index, output) when a spiking neuron returns
+        self.calls = [0] * len(self.names)
+        self.forwards = 0
+        self._steps = [0] * len(self.names)
+        self._handles: list = []
+
+    def attach(self) -> None:
+        """Register the hooks (called on entering the profiler)."""
+        for index, module in enumerate(self.modules):
+            self._handles.append(module.register_forward_pre_hook(self._make_enter(index)))
+            self._handles.append(module.register_forward_hook(self._make_exit(index), always_call=True))
+
+    def detach(self) -> None:
+        for handle in self._handles:
+            handle.remove()
+        self._handles.clear()
+        self.stack.clear()
+        self.neuron_depth = 0
+
+    def new_sequence(self) -> None:
+        """Start a new sequence: every neuron's next call is time step 0."""
+        self._steps = [0] * len(self.names)
+
+    def next_step(self, index: int) -> int:
+        """Time index of this call of neuron ``index`` (and advance its counter)."""
+        t = self._steps[index]
+        self._steps[index] = t + 1
+        return t
+
+    def _make_enter(self, index: int):
+        is_neuron = index in self.neuron_kinds
+        is_root = index == 0
+
+        def enter(module, args):
+            if is_root and not self.stack:
+                self.forwards += 1
+                if self.sequence == "forward":
+                    self._steps = [0] * len(self.names)
+            inside_neuron = bool(self.stack) and self.stack[-1] in self.neuron_kinds
+            self.stack.append(index)
+            self.calls[index] += 1
+            if is_neuron:
+                self.neuron_depth += 1
+            if is_neuron != inside_neuron and self.on_neuron_scope is not None:
+                self.on_neuron_scope(is_neuron)
+
+        return enter
+
+    def _make_exit(self, index: int):
+        is_neuron = index in self.neuron_kinds
+        is_root = index == 0
+
+        def leave(module, args, output):
+            if is_neuron and output is not None and self.on_neuron_output is not None:
+                self.on_neuron_output(index, output)  # still suspended: its ops are not counted
+            if self.stack and self.stack[-1] == index:
+                self.stack.pop()
+                if is_root and not self.stack and self.on_root_exit is not None:
+                    self.on_root_exit()
+                if is_neuron:
+                    self.neuron_depth -= 1
+                inside_neuron = bool(self.stack) and self.stack[-1] in self.neuron_kinds
+                if is_neuron != inside_neuron and self.on_neuron_scope is not None:
+                    self.on_neuron_scope(inside_neuron)
+
+        return leave

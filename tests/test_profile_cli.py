@@ -1,0 +1,188 @@
+"""`spikeprof profile` and `spikeprof check` on real (untrained) checkpoints and the real highway env."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+import spikeprof
+from spikeprof import checkpoint, nets, report
+from spikeprof.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    """Untrained ann / ssa / ttsa checkpoints for the cpu preset (real networks, fixed seed)."""
+    folder = tmp_path_factory.mktemp("ckpt")
+    space = spikeprof.make_env("highway", preset="cpu", seed=0).observation_space
+    paths = {}
+    for variant in ("ann", "ssa", "ttsa"):
+        torch.manual_seed(0)
+        model = nets.build(variant, space)
+        paths[variant] = checkpoint.save(
+            folder / f"{variant}.pt", model, scenario="highway", preset="cpu", meta={"steps": 0, "seed": 0}
+        )
+    return paths
+
+
+def read_rows(path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_profile_writes_every_report_and_the_same_seed_gives_identical_csvs(tmp_path, checkpoints):
+    args = [str(checkpoints[v]) for v in ("ann", "ssa", "ttsa")] + ["--episodes", "1", "--seed", "3"]
+    for name in ("a", "b"):
+        result = runner.invoke(app, ["profile", *args, "--out", str(tmp_path / name), "--format", "md"])
+        assert result.exit_code == 0, result.output
+    for csv_name in ("layers.csv", "timesteps.csv", "summary.csv"):
+        assert (tmp_path / "a" / csv_name).read_bytes() == (tmp_path / "b" / csv_name).read_bytes()
+    for png in ("density_per_layer.png", "energy_per_decision.png", "density_over_time.png"):
+        assert (tmp_path / "a" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "a" / "report.md").is_file()
+    assert not [p for p in (tmp_path / "a").iterdir() if p.name.startswith(".")]  # no temp files left
+
+    layers = read_rows(tmp_path / "a" / "layers.csv")
+    summary = {row["model"]: row for row in read_rows(tmp_path / "a" / "summary.csv")}
+    assert list(layers[0]) == list(report.LAYER_COLUMNS)
+    assert list(read_rows(tmp_path / "a" / "timesteps.csv")[0]) == list(report.TIMESTEP_COLUMNS)
+    assert set(summary) == {"ann", "ssa", "ttsa"} and float(summary["ann"]["energy_vs_ann"]) == 1.0
+    for model, row in summary.items():
+        # Per-decision layer energies add up to the model's energy; ACs only where spikes flow.
+        layer_energy = sum(float(r["energy_pj"]) for r in layers if r["model"] == model)
+        assert layer_energy == pytest.approx(float(row["energy_pj"]), rel=1e-6)
+        assert int(row["unclassified_ops"]) == 0
+    assert float(summary["ann"]["acs"]) == 0 and float(summary["ssa"]["acs"]) > 0
+    # Paper estimate: FLOPs (dense MACs of one step) x E x T x density; T cancels the per-step split.
+    for model, e in (("ann", 4.6), ("ssa", 0.9), ("ttsa", 0.9)):
+        row = summary[model]
+        density = float(row["density_mean"]) if row["density_mean"] else 1.0
+        expected = float(row["dense_macs"]) * e * density
+        assert float(row["energy_pj_paper"]) == pytest.approx(expected, rel=1e-8)
+    assert summary["ann"]["density_mean"] == "" and 0 < float(summary["ttsa"]["density_mean"]) < 1
+    ternary = [r for r in layers if r["model"] == "ttsa" and r["spike_kind"] == "ternary"]
+    assert ternary and all(float(r["neg_rate"]) >= 0 for r in ternary)
+    document = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert document["run"]["seed"] == 3 and document["energy_table"]["e_mac"] == 4.6
+
+
+def test_check_passes_on_its_baseline_and_fails_when_a_threshold_changes(tmp_path, checkpoints):
+    baseline = tmp_path / "baseline.json"
+    ssa = str(checkpoints["ssa"])
+    # Roundabout episodes are short; the baseline records the scenario for the later checks.
+    written = runner.invoke(
+        app,
+        [
+            "check",
+            ssa,
+            "--baseline",
+            str(baseline),
+            "--write-baseline",
+            "--episodes",
+            "1",
+            "--seed",
+            "1",
+            "--env",
+            "roundabout",
+        ],
+    )
+    assert written.exit_code == 0, written.output
+    passed = runner.invoke(app, ["check", ssa, "--baseline", str(baseline)])
+    assert passed.exit_code == 0, passed.output
+    assert passed.stdout.startswith("OK: 1 models")
+
+    # Same weights, neuron threshold 1.0 -> 0.8, saved under the same model name.
+    model, info = checkpoint.load(checkpoints["ssa"])
+    changed = nets.build_from_config(info["variant"], {**info["config"], "threshold": 0.8})
+    changed.load_state_dict(model.state_dict())
+    (tmp_path / "changed").mkdir()
+    moved_path = checkpoint.save(
+        tmp_path / "changed" / "ssa.pt", changed, scenario="highway", preset="cpu", meta=info["meta"]
+    )
+    moved = runner.invoke(app, ["check", str(moved_path), "--baseline", str(baseline)])
+    assert moved.exit_code == 1, moved.output
+    lines = moved.stdout.splitlines()
+    assert "moved beyond rtol 0.05" in lines[0]
+    assert lines[1].split() == ["model", "layer", "metric", "baseline", "now", "change"]
+    assert any(line.split()[2:3] == ["density"] for line in lines[3:])  # a per-layer density moved
+
+
+def test_check_exits_2_on_corrupt_missing_or_mismatched_baselines(tmp_path, checkpoints):
+    corrupt = tmp_path / "corrupt.json"
+    corrupt.write_text('{"format": "spikeprof-baseline", "format_version": 1, "seed": 0, ')
+    cases = [
+        (corrupt, "is corrupt: not valid JSON"),
+        (tmp_path / "absent.json", "baseline not found"),
+    ]
+    for path, message in cases:
+        result = runner.invoke(app, ["check", str(checkpoints["ssa"]), "--baseline", str(path)])
+        assert result.exit_code == 2 and message in result.stderr and result.stderr.count("\n") == 1
+    truncated = tmp_path / "truncated.json"
+    truncated.write_text(
+        json.dumps(
+            {
+                "format": "spikeprof-baseline",
+                "format_version": 1,
+                "seed": 0,
+                "episodes": 1,
+                "env": None,
+                "models": {},
+            }
+        )
+    )
+    result = runner.invoke(app, ["check", str(checkpoints["ssa"]), "--baseline", str(truncated)])
+    assert result.exit_code == 2 and "corrupt" in result.stderr
+
+    baseline = tmp_path / "ann_only.json"
+    assert (
+        runner.invoke(
+            app,
+            [
+                "check",
+                str(checkpoints["ann"]),
+                "--baseline",
+                str(baseline),
+                "--write-baseline",
+                "--episodes",
+                "1",
+                "--env",
+                "roundabout",
+            ],
+        ).exit_code
+        == 0
+    )
+    other = runner.invoke(app, ["check", str(checkpoints["ssa"]), "--baseline", str(baseline)])
+    assert other.exit_code == 2 and "model 'ssa' is not in baseline" in other.stderr
+    flags = runner.invoke(app, ["check", str(checkpoints["ann"]), "--baseline", str(baseline), "--seed", "4"])
+    assert flags.exit_code == 2 and "only go with --write-baseline" in flags.stderr
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--env", "city"], "unknown env 'city'; valid choices: highway, roundabout"),
+        (["--episodes", "0"], "episodes must be positive"),
+        (["--seed", "-1"], "--seed must be a non-negative integer"),
+        (["--format", "xlsx"], "unknown format 'xlsx'; valid choices: csv, json, md"),
+        (["--energy-table", "fp64"], "unknown energy table 'fp64'"),
+        (["--e-mac", "4.6"], "give both --e-mac and --e-ac"),
+    ],
+)
+def test_profile_bad_input_gives_one_line_and_exit_2(tmp_path, checkpoints, extra, message):
+    result = runner.invoke(app, ["profile", str(checkpoints["ann"]), "--out", str(tmp_path / "r"), *extra])
+    assert result.exit_code == 2, result.output
+    assert result.stderr.startswith("Error: ") and message in result.stderr and result.stderr.count("\n") == 1
+    assert not (tmp_path / "r").exists()
+
+
+def test_profile_refuses_missing_checkpoint_and_missing_out_parent(tmp_path, checkpoints):
+    missing = runner.invoke(app, ["profile", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "r")])
+    assert missing.exit_code == 2 and "checkpoint not found" in missing.stderr
+    no_parent = runner.invoke(app, ["profile", str(checkpoints["ann"]), "--out", str(tmp_path / "a" / "b")])
+    assert no_parent.exit_code == 2 and "parent does not exist" in no_parent.stderr

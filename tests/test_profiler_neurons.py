@@ -1,0 +1,118 @@
+"""Spike statistics of the profiler: ternary densities, time steps, neuron detection."""
+
+from __future__ import annotations
+
+import pytest
+import snntorch as snn
+import torch
+from torch import nn
+
+from spikeprof.errors import SpikeprofError
+from spikeprof.neurons import TernaryLeaky, reset_neurons
+from spikeprof.profiler import profile
+
+
+class FixedTernary(nn.Module):
+    """A neuron of our kind that emits a fixed ternary pattern."""
+
+    spike_kind = "ternary"
+
+    def __init__(self, pattern):
+        super().__init__()
+        self.pattern = torch.tensor(pattern)
+
+    def forward(self, x):
+        return self.pattern.clone(), x
+
+
+def test_ternary_density_counts_minus_one_spikes():
+    model = FixedTernary([1.0, -1.0, 1.0, -1.0, 0.0, 0.0])  # mean() would be 0
+    with torch.no_grad(), profile(model) as prof:
+        model(torch.zeros(6))
+    layer = prof.result().layer("(root)")
+    assert (layer.spikes_pos, layer.spikes_neg, layer.neuron_outputs) == (2, 2, 6)
+    assert layer.density == pytest.approx(4 / 6)
+    assert (layer.pos_rate, layer.neg_rate) == (pytest.approx(2 / 6), pytest.approx(2 / 6))
+    # Membrane updates of a ternary neuron: 1 mult + 1 add + 2 compares each, 1 reset per spike.
+    assert layer.neuron_ops == 6 * 4 + 4
+
+
+class TernaryNet(nn.Module):
+    def __init__(self):
+        super().__init__()
+        self.tsn = TernaryLeaky(beta=0.5, threshold_pos=1.0, threshold_neg=-4.0)
+
+    def forward(self, current, num_steps=2):
+        self.tsn.reset_mem()
+        return torch.stack([self.tsn(current)[0] for _ in range(num_steps)])
+
+
+def test_ternary_leaky_positive_and_negative_spikes_per_step():
+    model = TernaryNet()
+    # Currents: +2 fires +1 at both steps; -5 fires -1 at t=0 (mem -5 <= -4), then mem
+    # 0.5 * -5 - 5 + 4 = -3.5: silent at t=1; 0.5 never fires.
+    with torch.no_grad(), profile(model) as prof:
+        model(torch.tensor([2.0, -5.0, 0.5]))
+    steps = prof.result().layer("tsn").steps
+    assert [(s.t, s.spikes_pos, s.spikes_neg) for s in steps] == [(0, 1, 1), (1, 1, 0)]
+    assert steps[0].density == pytest.approx(2 / 3) and steps[0].neg_rate == pytest.approx(1 / 3)
+
+
+def test_time_index_restarts_at_every_forward_by_default():
+    model = TernaryNet()
+    with torch.no_grad(), profile(model) as prof:
+        for _ in range(3):
+            model(torch.tensor([2.0, 0.0]), num_steps=2)
+    result = prof.result()
+    steps = result.layer("tsn").steps
+    assert result.forwards == 3
+    assert [(s.t, s.neuron_outputs, s.spikes_pos) for s in steps] == [(0, 6, 3), (1, 6, 3)]
+
+
+def test_manual_sequences_for_a_user_time_loop():
+    net = nn.Sequential(nn.Linear(2, 2, bias=False), snn.Leaky(beta=0.5, init_hidden=True))
+    with torch.no_grad():
+        net[0].weight.copy_(torch.eye(2) * 2)
+    x = torch.tensor([[0.75, 0.0]])  # current 1.5: spikes at every step
+    with torch.no_grad(), profile(net, sequence="manual") as prof:
+        for _ in range(2):  # two sequences of T = 3 root calls each
+            prof.new_sequence()
+            reset_neurons(net)
+            for _ in range(3):
+                net(x)
+    steps = prof.result().layer("1").steps
+    # Per step: 2 sequences x 2 neurons = 4 outputs, neuron 0 fires in both.
+    assert [(s.t, s.neuron_outputs, s.spikes_pos) for s in steps] == [(0, 4, 2), (1, 4, 2), (2, 4, 2)]
+
+
+def test_bad_spike_kind_is_refused_with_the_valid_choices():
+    class Odd(nn.Module):
+        spike_kind = "quaternary"
+
+        def forward(self, x):
+            return x
+
+    with pytest.raises(SpikeprofError, match="valid choices: binary, ternary"):
+        profile(nn.Sequential(Odd()))
+
+
+def test_snntorch_neuron_without_spike_kind_is_binary_and_plain_modules_are_not_neurons():
+    net = nn.Sequential(nn.Linear(2, 2), snn.Leaky(beta=0.9, init_hidden=True), nn.ReLU())
+    with torch.no_grad(), profile(net) as prof:
+        net(torch.rand(1, 2))
+    result = prof.result()
+    assert result.layer("1").spike_kind == "binary"
+    assert [layer.name for layer in result.neuron_layers] == ["1"]
+    assert result.layer("2").elementwise_ops == 2  # ReLU is arithmetic, not a neuron
+
+
+def test_neuron_counts_survive_many_calls_across_folds():
+    model = TernaryNet()
+    with torch.no_grad(), profile(model) as prof:
+        for _ in range(1500):  # 3000 neuron calls: more than one fold of device records
+            model(torch.tensor([2.0, -5.0, 0.0, 0.0]), num_steps=2)
+    steps = prof.result().layer("tsn").steps
+    assert [(s.spikes_pos, s.spikes_neg, s.neuron_outputs) for s in steps] == [
+        (1500, 1500, 6000),
+        (1500, 0, 6000),
+    ]
