@@ -195,6 +195,8 @@ def make_env(
         raise SpikeprofError(f"seed must be a non-negative integer, got {seed!r}")
 
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # offscreen rendering, no display needed
+    # Otherwise pygame installs SIGINT/SIGTERM handlers that swallow a plain `kill` and Ctrl-C.
+    os.environ.setdefault("SDL_NO_SIGNAL_HANDLERS", "1")
     sim = settings.scenario(scenario)
     observation_configs: list[dict[str, Any]] = []
     if "lidar" in modalities:

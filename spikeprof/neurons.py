@@ -251,6 +251,6 @@ def step_over_time(neuron: nn.Module, current: torch.Tensor, num_steps: int) -> 
     The first dimension holds the T steps in time order, each a block of B samples; the neuron
     is called exactly ``num_steps`` times, step 0 first.
     """
-    steps = current.unflatten(0, (num_steps, -1))
-    spikes = [neuron(steps[t])[0] for t in range(num_steps)]
+    # One unbind instead of T selects: fewer dispatched ops per forward (cheaper to profile too).
+    spikes = [neuron(step)[0] for step in current.unflatten(0, (num_steps, -1)).unbind(0)]
     return torch.stack(spikes).flatten(0, 1)

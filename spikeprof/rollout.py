@@ -118,10 +118,11 @@ def run_episodes(
     try:
         if not progress:
             return [run_episode(env, policy, seed + i, i) for i in range(episodes)]
+        from rich.console import Console
         from rich.progress import Progress
 
         stats = []
-        with Progress(transient=True) as bar:
+        with Progress(transient=True, console=Console(stderr=True)) as bar:
             task = bar.add_task(f"{scenario} episodes", total=episodes)
             for i in range(episodes):
                 stats.append(run_episode(env, policy, seed + i, i))
