@@ -113,14 +113,38 @@ def profile(
             "checkpoints": [str(p) for p in checkpoints],
         }
         written = write_report(out, runs, table, formats=formats, run_info=run_info)
-        for run in runs:
-            res = run.result
-            density = f"{100 * res.density:.2f} %" if res.neuron_layers else "-"
-            typer.echo(
-                f"{run.name}: {run.variant}, return {run.summary['return_mean']:.2f}, density {density}, "
-                f"{run.decisions} decisions, unclassified ops {len(res.unclassified)}"
-            )
+        _print_summary(out / "summary.json")
         typer.echo(f"wrote {len(written)} files to {out}")
+
+
+def _print_summary(summary_json: Path) -> None:
+    """One row per model: behaviour, sparsity and energy per decision, as written to summary.json."""
+    import json
+
+    from rich.console import Console
+    from rich.table import Table
+
+    summary = json.loads(summary_json.read_text())
+    table = Table(title=f"per decision, energy table {summary['energy_table']['name']} (compute only)")
+    for column in ("model", "variant", "return", "crash/ep", "density % mean/max", "MACs (M)", "ACs (M)",
+                   "energy uJ", "paper uJ", "vs ANN", "unclassified"):
+        table.add_column(column, justify="left" if column in ("model", "variant") else "right")
+    for row in summary["models"]:
+        density = (
+            f"{100 * row['density_mean']:.2f} / {100 * row['density_max']:.2f}"
+            if row["density_mean"] is not None
+            else "-"
+        )
+        vs_ann = f"{row['energy_vs_ann']:.2f}x" if row["energy_vs_ann"] is not None else "-"
+        table.add_row(
+            row["model"], row["variant"], f"{row['return_mean']:.2f}", f"{row['crash_rate']:.2f}", density,
+            f"{row['macs'] / 1e6:.3f}", f"{row['acs'] / 1e6:.3f}", f"{row['energy_pj'] / 1e6:.3f}",
+            f"{row['energy_pj_paper'] / 1e6:.3f}", vs_ann, str(row["unclassified_ops"]),
+        )
+    console = Console()
+    if not console.is_terminal:  # rich would wrap a pipe or log at 80 columns
+        console = Console(width=160)
+    console.print(table)
 
 
 def check(
