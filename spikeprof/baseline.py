@@ -92,13 +92,7 @@ def write_baseline(
         "seed": seed,
         "episodes": episodes,
         "env": env,
-        "energy_table": {
-            "name": table.name,
-            "e_mac": table.e_mac,
-            "e_ac": table.e_ac,
-            "e_add": table.e_add,
-            "e_mult": table.e_mult,
-        },
+        "energy_table": table.as_dict(),
         "models": _watched(runs, table),
     }
     atomic_write_text(Path(path), json_text(document))

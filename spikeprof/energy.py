@@ -55,6 +55,11 @@ class EnergyTable:
     e_add: float
     e_mult: float
 
+    def as_dict(self) -> dict[str, str | float]:
+        """Name and pJ values as plain types (for JSON reports and baselines)."""
+        return {"name": self.name, "e_mac": self.e_mac, "e_ac": self.e_ac, "e_add": self.e_add,
+                "e_mult": self.e_mult}
+
     @classmethod
     def custom(
         cls,

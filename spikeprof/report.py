@@ -286,14 +286,7 @@ def write_report(
     }
     document = {
         "run": dict(run_info or {}),
-        "energy_table": {
-            "name": table.name,
-            "e_mac": table.e_mac,
-            "e_ac": table.e_ac,
-            "e_add": table.e_add,
-            "e_mult": table.e_mult,
-            "unit": "pJ",
-        },
+        "energy_table": {**table.as_dict(), "unit": "pJ"},
         "models": summary,
         "unclassified": unclassified,
     }
