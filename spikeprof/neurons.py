@@ -54,6 +54,17 @@ def _atan_backward(grad_spk: torch.Tensor, mem: torch.Tensor, threshold: float, 
 
 _ONE = torch.ones(())
 
+_NO_STATE: dict[torch.device, torch.Tensor] = {}
+
+
+def _no_state(device: torch.device) -> torch.Tensor:
+    """A shared empty membrane ("no state yet"), one per device: never written (the next call
+    replaces it), and reusing it spares a tensor creation per neuron and forward."""
+    empty = _NO_STATE.get(device)
+    if empty is None:
+        empty = _NO_STATE[device] = torch.zeros(0, device=device)
+    return empty
+
 
 class BinaryAtanSpike(torch.autograd.Function):
     """Heaviside spike ``mem > threshold`` (as snnTorch: strict) with the arctangent surrogate.
@@ -129,7 +140,7 @@ class BinaryLeaky(snn.Leaky):
 
     def reset_mem(self) -> torch.Tensor:
         """Forget all state; the next call starts from a zero membrane."""
-        self.mem = torch.zeros(0, device=self.mem.device)
+        self.mem = _no_state(self.mem.device)
         self._last_spk = None
         return self.mem
 
@@ -193,7 +204,7 @@ class TernaryLeaky(nn.Module):
 
     def reset_mem(self) -> torch.Tensor:
         """Forget all state; the next call starts from a zero membrane."""
-        self.mem = torch.zeros(0, device=self.mem.device)
+        self.mem = _no_state(self.mem.device)
         self._last_spk = None
         return self.mem
 
@@ -251,6 +262,8 @@ def step_over_time(neuron: nn.Module, current: torch.Tensor, num_steps: int) -> 
     The first dimension holds the T steps in time order, each a block of B samples; the neuron
     is called exactly ``num_steps`` times, step 0 first.
     """
-    # One unbind instead of T selects: fewer dispatched ops per forward (cheaper to profile too).
-    spikes = [neuron(step)[0] for step in current.unflatten(0, (num_steps, -1)).unbind(0)]
-    return torch.stack(spikes).flatten(0, 1)
+    steps, rest = divmod(current.shape[0], num_steps)
+    if rest:
+        raise ValueError(f"first dimension {current.shape[0]} is not a multiple of num_steps {num_steps}")
+    # One split and one cat: the fewest dispatched ops per call (cheaper to profile too).
+    return torch.cat([neuron(step)[0] for step in current.split(steps)])

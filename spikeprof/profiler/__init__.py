@@ -31,6 +31,8 @@ numbers it computes are the same up to floating-point rounding.
 
 from __future__ import annotations
 
+import contextlib
+
 import torch
 from torch import nn
 
@@ -44,7 +46,7 @@ from spikeprof.profiler.counters import (
     SYNAPTIC_OPS,
     Counters,
 )
-from spikeprof.profiler.dispatch import CountingMode
+from spikeprof.profiler.dispatch import LEAF_TYPES, CountingMode
 from spikeprof.profiler.result import LayerProfile, ProfileResult, StepProfile, UnclassifiedOp
 from spikeprof.profiler.scopes import ScopeTracker
 from spikeprof.profiler.spikes import RESET_ADDS_PER_SPIKE, find_neurons, membrane_update_cost
@@ -65,6 +67,7 @@ class Profiler:
         self.sequence = check_choice("sequence", sequence, SEQUENCES)
         self.strict = strict
         self._neurons = find_neurons(model)
+        self._neuron_cost = {i: membrane_update_cost(kind, 1) for i, kind in self._neurons.items()}
         self._scopes = ScopeTracker(model, self._neurons, self.sequence)
         self._counters = Counters(len(self._scopes.names))
         self._mode: CountingMode | None = None
@@ -78,7 +81,12 @@ class Profiler:
         self._mode = CountingMode(self._scopes, self._counters, classifier, self.strict)
         self._scopes.on_neuron_output = self._neuron_output
         self._scopes.on_neuron_scope = self._mode.suspend
-        self._scopes.on_root_exit = self._flush_spikes
+        self._counters.outside = self._mode.outside
+        self._scopes.leaf_indices = frozenset(
+            i for i, m in enumerate(self._scopes.modules) if type(m) in LEAF_TYPES and i not in self._neurons
+        )
+        self._scopes.on_leaf_enter = self._mode.enter_leaf
+        self._scopes.on_leaf_exit = self._mode.exit_leaf
         self._scopes.attach()
         self._fastpath = torch.backends.mha.get_fastpath_enabled()
         torch.backends.mha.set_fastpath_enabled(False)
@@ -93,13 +101,9 @@ class Profiler:
             torch.backends.mha.set_fastpath_enabled(self._fastpath)
             self._scopes.detach()
             self._scopes.on_neuron_scope = None
-            self._scopes.on_root_exit = None
+            self._counters.outside = contextlib.nullcontext
             self._scopes.on_neuron_output = None
             self._active = False
-
-    def _flush_spikes(self) -> None:
-        with self._mode.outside():  # our own bookkeeping ops are not the model's
-            self._counters.flush_spikes()
 
     def new_sequence(self) -> None:
         """With ``sequence="manual"``: the next call of every neuron is time step 0."""
@@ -112,9 +116,11 @@ class Profiler:
             name = self._scopes.names[index]
             raise SpikeprofError(f"spiking neuron {name!r} returned {type(spk).__name__}, expected spikes")
         t = self._scopes.next_step(index)
-        self._counters.add_spikes(index, t, spk.detach())  # counted in bulk when the root forward ends
-        adds, mults = membrane_update_cost(self._neurons[index], spk.numel())
-        self._counters.add_other(index, rules.NEURON, adds, mults)
+        counters = self._counters
+        counters.add_spikes(index, t, spk.detach())  # counted in bulk at the next fold
+        adds, mults = self._neuron_cost[index]  # per neuron; the cost is linear in neurons
+        n = spk.numel()
+        counters.add_other(index, rules.NEURON, adds * n, mults * n)
 
     def result(self) -> ProfileResult:
         """The counts so far (one host read of the device accumulators)."""

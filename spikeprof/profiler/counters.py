@@ -2,25 +2,42 @@
 
 Shape-only counts (dense MACs, norm/softmax/scale/elementwise/membrane ops, neuron outputs)
 are Python ints, exact at any size. Value-dependent counts (MAC/AC split, non-zeros, spikes)
-stay on the device; every ``FOLD_EVERY`` records they are reduced into per-layer int64
-accumulators with a few bulk ops, and ``read`` moves them to the host once.
-
-Neuron outputs are kept by reference until ``flush_spikes`` (the end of each root forward)
-and then counted in one batch per layer (the T steps of a layer share a shape), which costs
-far fewer small device ops than counting every call on its own.
+are deferred: synaptic ops leave private operand copies grouped by op site (see
+``synaptic``), neuron outputs are kept by reference, grouped by layer and shape. When
+``FOLD_EVERY`` records or ``FOLD_BYTES`` of held tensors are pending (or on ``read``) they
+are reduced into per-layer int64 device accumulators with a few bulk ops per group: the same
+op site or neuron layer across many forwards is one batch, which costs far fewer small device
+ops than counting every call on its own. ``read`` moves the totals to the host once.
 """
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import rules
-from spikeprof.profiler.synaptic import FIELDS, FLOAT32_EXACT, OpTerms, finalise
+from spikeprof.profiler.synaptic import FLOAT32_EXACT, finalise, fold_group
 
-FOLD_EVERY = 2048
+FOLD_EVERY = 2048  # pending records (synaptic ops + neuron calls)
+FOLD_BYTES = 64 * 2**20  # pending held tensors, bytes
+# Records are stacked into batches of at most this many elements (one oversized record alone):
+# small batches stay in the CPU cache, where each elementwise pass is about twice as fast.
+BATCH_ELEMENTS = 2**16
+
+
+def _held(pending) -> torch.Tensor:
+    """The largest tensor a pending operand holds: its copy, or its reduced non-zero counts."""
+    return pending if isinstance(pending, torch.Tensor) else pending[1]
+
+
+def _batches(items: list, numel: int) -> list[slice]:
+    """Slices of ``items`` (each ``numel`` elements) for batches of at most ``BATCH_ELEMENTS``."""
+    step = max(1, BATCH_ELEMENTS // max(numel, 1))
+    return [slice(i, i + step) for i in range(0, len(items), step)]
 
 # Host columns per layer.
 OTHER_INDEX = {name: 2 * i for i, name in enumerate(rules.OTHER_COLUMNS)}  # adds at i, mults at i + 1
@@ -47,16 +64,17 @@ class Counters:
     def __init__(self, n_layers: int):
         self.n_layers = n_layers
         self.host = [[0] * HOST_COLUMNS for _ in range(n_layers)]
-        self._syn_fields: dict[str, list[torch.Tensor]] = {name: [] for name in FIELDS}
-        self._syn_host: list[tuple[int, int, int, int]] = []  # layer, dense MACs, a_mult, b_mult
+        # Runs the folds' own device ops uncounted (the profiler sets it to its mode's ``outside``).
+        self.outside: Callable[[], contextlib.AbstractContextManager] = contextlib.nullcontext
+        self._pending = 0  # records not yet folded
+        self._pending_bytes = 0
+        # group key -> ([layer], [dense MACs], [a_mult], [b_mult], [pending a], [pending b])
+        self._syn_groups: dict[tuple, tuple[list, ...]] = {}
         self._syn_acc: torch.Tensor | None = None  # (n_layers, 3): macs, acs, input nnz
         self._step_key: dict[tuple[int, int], int] = {}
         self._step_numel: list[int] = []
-        self._spk_pending: dict[int, list[tuple[torch.Tensor, int, int]]] = {}  # layer -> (spk, key, version)
-        self._pending_calls = 0
-        self._spk_nnz: list[torch.Tensor] = []  # per neuron call: number of non-zero outputs
-        self._spk_net: list[torch.Tensor] = []  # per neuron call: (+1 count) - (-1 count)
-        self._spk_keys: list[int] = []
+        # (layer, shape, device) -> ([spikes], [step key], [version])
+        self._spk_pending: dict[tuple, tuple[list, list, list]] = {}
         self._spk_acc: torch.Tensor | None = None  # (n_keys, 2): +1 and -1 spikes
 
     def add_other(self, layer: int, column: str, adds: int, mults: int) -> None:
@@ -64,102 +82,125 @@ class Counters:
         row[i] += adds
         row[i + 1] += mults
 
-    def add_synaptic(self, layer: int, op: OpTerms) -> None:
+    def add_synaptic(self, layer: int, record: tuple) -> None:
+        """One synaptic op: a ``synaptic.matmul_record`` / ``conv_record`` tuple."""
+        key, dense, a_mult, b_mult, in_numel, a_copy, b_copy = record
         row = self.host[layer]
-        row[DENSE_MACS] += op.dense_macs
-        row[INPUT_NUMEL] += op.input_numel
+        row[DENSE_MACS] += dense
+        row[INPUT_NUMEL] += in_numel
         row[SYNAPTIC_OPS] += 1
-        fields = self._syn_fields
-        fields["a_bad"].append(op.a_bad)
-        fields["b_bad"].append(op.b_bad)
-        fields["a_work"].append(op.a_work)
-        fields["b_work"].append(op.b_work)
-        fields["ab_work"].append(op.ab_work)
-        fields["input_nnz"].append(op.input_nnz)
-        self._syn_host.append((layer, op.dense_macs, op.a_mult, op.b_mult))
-        if len(self._syn_host) >= FOLD_EVERY:
-            self._fold_synaptic()
+        group = self._syn_groups.get(key)
+        if group is None:
+            group = self._syn_groups[key] = ([], [], [], [], [], [])
+        group[0].append(layer)
+        group[1].append(dense)
+        group[2].append(a_mult)
+        group[3].append(b_mult)
+        nbytes = 0
+        if a_copy is not None:
+            group[4].append(a_copy)
+            nbytes += _held(a_copy).nbytes
+        if b_copy is not None:
+            group[5].append(b_copy)
+            nbytes += _held(b_copy).nbytes
+        self._pending += 1
+        self._pending_bytes += nbytes
+        if self._pending >= FOLD_EVERY or self._pending_bytes >= FOLD_BYTES:
+            self.fold()
 
     def add_spikes(self, layer: int, t: int, spikes: torch.Tensor) -> None:
-        """One neuron call at time step ``t`` emitted ``spikes`` (counted at the next ``flush_spikes``)."""
+        """One neuron call at time step ``t`` emitted ``spikes`` (counted at the next fold)."""
         numel = spikes.numel()
-        key = self._step_key.get((layer, t))
+        step = (layer, t)
+        key = self._step_key.get(step)
         if key is None:
-            key = self._step_key[(layer, t)] = len(self._step_numel)
+            key = self._step_key[step] = len(self._step_numel)
             self._step_numel.append(0)
         self._step_numel[key] += numel
         self.host[layer][NEURON_OUTPUTS] += numel
-        self._spk_pending.setdefault(layer, []).append((spikes, key, spikes._version))
-        self._pending_calls += 1
-        if self._pending_calls >= FOLD_EVERY:
-            self.flush_spikes()
+        group_key = (layer, spikes.shape, spikes.device)
+        group = self._spk_pending.get(group_key)
+        if group is None:
+            group = self._spk_pending[group_key] = ([], [], [])
+        group[0].append(spikes)
+        group[1].append(key)
+        group[2].append(spikes._version)
+        self._pending += 1
+        self._pending_bytes += numel * spikes.element_size()
+        if self._pending >= FOLD_EVERY or self._pending_bytes >= FOLD_BYTES:
+            self.fold()
 
-    def flush_spikes(self) -> None:
-        """Count the pending neuron outputs: +1s minus -1s and non-zeros per call, one batch per layer.
+    def fold(self) -> None:
+        """Count everything pending into the device accumulators (no host sync)."""
+        with self.outside():
+            self._fold_spikes()
+            self._fold_synaptic()
+        self._pending = 0
+        self._pending_bytes = 0
+
+    def _fold_synaptic(self) -> None:
+        if not self._syn_groups:
+            return
+        terms: list[list[torch.Tensor]] = [[] for _ in range(6)]
+        host: list[list[int]] = [[], [], [], []]  # layer, dense MACs, a_mult, b_mult; in fold order
+        device = next(iter(self._syn_groups))[-1]
+        for key, (layers, dense, a_mult, b_mult, a_copies, b_copies) in self._syn_groups.items():
+            numel = (_held(a_copies[0]).numel() if a_copies else 0) + (
+                _held(b_copies[0]).numel() if b_copies else 0
+            )
+            for part in _batches(layers, numel):
+                values = fold_group(key, a_copies[part], b_copies[part])
+                for column, value in zip(terms, values, strict=True):
+                    column.append(value.to(device))
+            for column, values in zip(host, (layers, dense, a_mult, b_mult), strict=True):
+                column.extend(values)
+        self._syn_groups = {}
+        host_cols = torch.tensor(host, dtype=torch.int64)
+        layers = host_cols[0].to(device)
+        dense, a_mult, b_mult = (host_cols[i].to(device=device, dtype=torch.float64) for i in (1, 2, 3))
+        cat = [torch.cat(column) if len(column) > 1 else column[0] for column in terms]
+        macs, acs, nnz = finalise(cat, a_mult, b_mult, dense)
+        if self._syn_acc is None:
+            self._syn_acc = torch.zeros(self.n_layers, 3, dtype=torch.int64, device=device)
+        self._syn_acc.index_add_(0, layers, torch.stack([macs, acs, nnz], dim=1).to(self._syn_acc.device))
+
+    def _fold_spikes(self) -> None:
+        """Count pending neuron outputs: +1s minus -1s and non-zeros per call, one batch per layer and shape.
 
         ``sign`` keeps graded spikes countable; float sums of 0/+-1 values are exact (float64
         for calls of 2^24 outputs or more).
         """
-        for layer, items in self._spk_pending.items():
-            tensors = [spk for spk, _, _ in items]
-            for spk, _, version in items:
+        if not self._spk_pending:
+            return
+        nets, nnzs, keys = [], [], []
+        device = None
+        for (layer, _, dev), (tensors, step_keys, versions) in self._spk_pending.items():
+            for spk, version in zip(tensors, versions, strict=True):
                 if spk._version != version:
                     raise SpikeprofError(
                         f"the output of spiking neuron layer {layer} was changed in place before the "
                         "profiler counted it; return a new tensor from the neuron instead"
                     )
-            shape = tensors[0].shape
-            groups = [tensors] if all(t.shape == shape for t in tensors) else [[t] for t in tensors]
-            for group in groups:
-                batch = torch.stack([t.reshape(-1) for t in group])  # (calls, outputs), a copy
-                wide = torch.float64 if batch.shape[1] >= FLOAT32_EXACT else None
+            device = device or dev
+            wide = torch.float64 if tensors[0].numel() >= FLOAT32_EXACT else None
+            for part in _batches(tensors, tensors[0].numel()):
+                batch = torch.stack([t.reshape(-1) for t in tensors[part]])  # (calls, outputs), a copy
                 sign = batch.sign_()
-                self._spk_net.append(sign.sum(dim=1, dtype=wide))
-                self._spk_nnz.append(sign.abs_().sum(dim=1, dtype=wide))
-            self._spk_keys.extend(key for _, key, _ in items)
-        self._spk_pending.clear()
-        self._pending_calls = 0
-        if len(self._spk_keys) >= FOLD_EVERY:
-            self._fold_spikes()
-
-    def _fold_synaptic(self) -> None:
-        if not self._syn_host:
-            return
-        device = self._syn_fields["a_bad"][0].device
-        # torch.stack promotes mixed float dtypes to float64, where these integers are exact.
-        columns = {
-            name: torch.stack([v.to(device) for v in values]).double()
-            for name, values in self._syn_fields.items()
-        }
-        host = torch.tensor(self._syn_host, dtype=torch.int64)
-        layers = host[:, 0].to(device)
-        dense, a_mult, b_mult = (host[:, i].to(device=device, dtype=torch.float64) for i in (1, 2, 3))
-        macs, acs, nnz = finalise(columns, a_mult, b_mult, dense)
-        if self._syn_acc is None:
-            self._syn_acc = torch.zeros(self.n_layers, 3, dtype=torch.int64, device=device)
-        self._syn_acc.index_add_(0, layers, torch.stack([macs, acs, nnz], dim=1))
-        self._syn_fields = {name: [] for name in FIELDS}
-        self._syn_host = []
-
-    def _fold_spikes(self) -> None:
-        if not self._spk_keys:
-            return
-        device = self._spk_nnz[0].device
-        nnz = torch.cat([v.to(device).double() for v in self._spk_nnz])
-        net = torch.cat([v.to(device).double() for v in self._spk_net])
+                nets.append(sign.sum(dim=1, dtype=wide).to(device=device, dtype=torch.float64))
+                nnzs.append(sign.abs_().sum(dim=1, dtype=wide).to(device=device, dtype=torch.float64))
+            keys.extend(step_keys)
+        self._spk_pending = {}
+        nnz, net = torch.cat(nnzs), torch.cat(nets)
         pos_neg = torch.stack([(nnz + net) / 2, (nnz - net) / 2], dim=1).round().long()
-        keys = torch.tensor(self._spk_keys, dtype=torch.int64, device=device)
+        index = torch.tensor(keys, dtype=torch.int64, device=device)
         acc = torch.zeros(len(self._step_numel), 2, dtype=torch.int64, device=device)
         if self._spk_acc is not None:
             acc[: self._spk_acc.shape[0]] = self._spk_acc.to(device)
-        self._spk_acc = acc.index_add_(0, keys, pos_neg)
-        self._spk_nnz, self._spk_net, self._spk_keys = [], [], []
+        self._spk_acc = acc.index_add_(0, index, pos_neg)
 
     def read(self) -> RawTotals:
         """Fold what is pending and copy the totals to the host (the only host sync)."""
-        self._fold_synaptic()
-        self.flush_spikes()
-        self._fold_spikes()
+        self.fold()
         synaptic = self._syn_acc.tolist() if self._syn_acc is not None else [[0, 0, 0]] * self.n_layers
         spikes = self._spk_acc.tolist() if self._spk_acc is not None else []
         steps = {

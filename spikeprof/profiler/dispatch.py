@@ -5,22 +5,33 @@ a ``TorchDispatchMode`` receives each aten op after autograd, so Python time loo
 autograd spike functions, functional calls (``@``, ``einsum``, SDPA) and stateful modules all
 just work. The op's handler is looked up once per overload in ``rules`` and cached.
 Ops run outside the model's forward (the caller's own tensor code) are not counted.
+
+Leaf fast path. The Python dispatch of an aten op costs several microseconds, and a plain
+``nn.Linear``, ``nn.Conv1d/2d/3d`` or ``nn.LayerNorm`` dispatches two to six of them. For these
+exact classes (no subclass, no hook but the profiler's, a plain floating-point input, no
+autocast, not inside a neuron) the module's counts are taken from its input and parameters on
+entry, with the same record functions and the same numbers as the aten path (checked by the
+tests), and the mode stops intercepting until the module returns. Anything else takes the aten
+path.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 from collections.abc import Callable, Iterator
 from math import prod
 
 import torch
+from torch import nn
+from torch.nn.modules import module as _module
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import rules
 from spikeprof.profiler.counters import Counters
 from spikeprof.profiler.scopes import ScopeTracker
-from spikeprof.profiler.synaptic import OperandClassifier, conv_terms, matmul_terms
+from spikeprof.profiler.synaptic import OperandClassifier, conv_record, matmul_record
 
 Handler = Callable[[object, tuple, dict, int], object]
 
@@ -29,6 +40,11 @@ _stack_len = torch._C._len_torch_dispatch_stack
 _stack_at = torch._C._get_dispatch_stack_at
 _stack_pop = torch._C._pop_torch_dispatch_stack
 _stack_push = torch._C._push_on_torch_dispatch_stack
+
+
+_CONVS = (nn.Conv1d, nn.Conv2d, nn.Conv3d)
+LEAF_TYPES = (nn.Linear, nn.LayerNorm, *_CONVS)
+_any_autocast = torch._C._is_any_autocast_enabled
 
 
 def _numel(x) -> int:
@@ -100,23 +116,112 @@ class CountingMode(TorchDispatchMode):
         finally:
             self.paused = paused
 
+    # -- leaf fast path ------------------------------------------------------------------------
+
+    def enter_leaf(self, index: int, module: nn.Module, args: tuple) -> bool:
+        """Count a plain Linear / Conv / LayerNorm call from its input and stop intercepting until
+        ``exit_leaf``; False (nothing counted) when the aten path must count it instead."""
+        if (
+            self._popped
+            or self.paused
+            or self.scopes.neuron_depth
+            or len(args) != 1
+            or type(args[0]) is not torch.Tensor
+            or len(module._forward_pre_hooks) != 1
+            or len(module._forward_hooks) != 1
+            or _module._global_forward_pre_hooks
+            or _module._global_forward_hooks
+            or _any_autocast()
+            or not self._innermost()
+        ):
+            return False
+        x = args[0]
+        if not x.is_floating_point():
+            return False
+        _stack_pop(None)  # first: the counting's own tensor ops are not the model's
+        cls = type(module)
+        try:
+            if cls is nn.Linear:
+                counted = self._leaf_linear(index, module, x)
+            elif cls is nn.LayerNorm:
+                n = x.numel()
+                cost = rules.LAYER_NORM
+                self.counters.add_other(index, rules.NORM, cost.adds * n, cost.mults * n)
+                counted = True
+            else:
+                counted = self._leaf_conv(index, module, x)
+        except BaseException:
+            _stack_push(self)
+            raise
+        if counted:
+            self._popped = True
+        else:
+            _stack_push(self)
+        return counted
+
+    def exit_leaf(self) -> None:
+        if self._popped:
+            _stack_push(self)
+            self._popped = False
+
+    def _leaf_linear(self, index: int, module: nn.Linear, x: torch.Tensor) -> bool:
+        # aten.linear runs addmm (bias) or mm on the input folded to 2-D, or mv-like for 1-D input:
+        # one product (1, M, K) @ (1, K, N) plus, with a bias, one add per output.
+        w, bias = module.weight, module.bias
+        if x.dim() == 0 or type(w) is not nn.Parameter or self.classifier.param_spike(x) is not None:
+            return False
+        k, n = w.shape[1], w.shape[0]
+        if x.shape[-1] != k:
+            return False  # let aten raise its own error
+        m = x.numel() // k if k else 0
+        a = x.reshape(1, m, k)
+        c = self.counters
+        c.add_synaptic(index, matmul_record(a, w.t().unsqueeze(0), self.classifier))
+        if bias is not None:
+            c.add_other(index, rules.ELEMENTWISE, m * n, 0)
+        return True
+
+    def _leaf_conv(self, index: int, module: nn.Module, x: torch.Tensor) -> bool:
+        w = module.weight
+        nd = x.dim() - 2
+        if (
+            module.padding_mode != "zeros"
+            or isinstance(module.padding, str)
+            or nd != len(module.kernel_size)
+            or type(w) is not nn.Parameter
+            or x.shape[1] != w.shape[1] * module.groups
+        ):
+            return False
+        stride, padding, dilation = module.stride, module.padding, module.dilation
+        out_spatial = tuple(
+            (size + 2 * p - d * (k - 1) - 1) // s + 1
+            for size, k, s, p, d in zip(x.shape[2:], w.shape[2:], stride, padding, dilation, strict=True)
+        )
+        if min(out_spatial, default=1) <= 0:
+            return False
+        groups = module.groups
+        record = conv_record(x, w, out_spatial, stride, padding, dilation, False, groups, self.classifier)
+        c = self.counters
+        c.add_synaptic(index, record)
+        if module.bias is not None:
+            c.add_other(index, rules.ELEMENTWISE, x.shape[0] * w.shape[0] * math.prod(out_spatial), 0)
+        return True
+
     def __exit__(self, *exc):
-        if self._popped:  # an exception inside a neuron left us popped
+        if self._popped:  # an exception inside a neuron or leaf left us popped
             _stack_push(self)
             self._popped = False
         return super().__exit__(*exc)
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        kwargs = kwargs or {}
-        stack = self.scopes.stack
-        if self.paused or not stack:
-            return func(*args, **kwargs)
+        # The hot path of every op: one dict lookup (keyed by OpOverload) before running it.
         handler = self._handlers.get(func)
-        if handler is _run:  # most ops: views, copies, creation
-            return func(*args, **kwargs)
+        stack = self.scopes.stack
+        if handler is _run or self.paused or not stack:  # most ops: views, copies, creation
+            return func(*args, **kwargs) if kwargs else func(*args)
         if handler is None:
             handler = self._handlers[func] = self._resolve(func)
-        return handler(func, args, kwargs, stack[-1])
+        return handler(func, args, kwargs or {}, stack[-1])
 
     # -- handler lookup -------------------------------------------------------------------
 
@@ -227,7 +332,7 @@ class CountingMode(TorchDispatchMode):
             b = b.unsqueeze(1)
         if a.dim() == 2:
             a, b = a.unsqueeze(0), b.unsqueeze(0)
-        c.add_synaptic(layer, matmul_terms(a, b, self.classifier))
+        c.add_synaptic(layer, matmul_record(a, b, self.classifier))
         return out
 
     def _conv(self, func, args, kwargs, layer):
@@ -235,8 +340,10 @@ class CountingMode(TorchDispatchMode):
         x, w, bias, stride, padding, dilation, transposed = args[:7]
         groups = args[8] if len(args) > 8 else kwargs.get("groups", 1)
         c = self.counters
-        terms = conv_terms(x, w, out, stride, padding, dilation, transposed, groups, self.classifier)
-        c.add_synaptic(layer, terms)
+        record = conv_record(
+            x, w, tuple(out.shape[2:]), stride, padding, dilation, transposed, groups, self.classifier
+        )
+        c.add_synaptic(layer, record)
         if bias is not None:
             c.add_other(layer, rules.ELEMENTWISE, out.numel(), 0)
         return out
@@ -257,8 +364,8 @@ class CountingMode(TorchDispatchMode):
         kb = k.reshape(batch, source, dim).transpose(1, 2)
         vb = v.reshape(batch, source, v.shape[-1])
         c = self.counters
-        c.add_synaptic(layer, matmul_terms(qb, kb, self.classifier))
-        c.add_synaptic(layer, matmul_terms(None, vb, self.classifier, a_shape=(batch, length, source)))
+        c.add_synaptic(layer, matmul_record(qb, kb, self.classifier))
+        c.add_synaptic(layer, matmul_record(None, vb, self.classifier, a_shape=(batch, length, source)))
         scores = batch * length * source
         softmax = rules.SOFTMAX_OPS["_softmax"]
         c.add_other(layer, rules.SOFTMAX, softmax.adds * scores, softmax.mults * scores)

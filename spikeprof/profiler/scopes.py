@@ -39,10 +39,15 @@ class ScopeTracker:
         self.on_neuron_scope = None
         self.on_root_exit = None  # called when a call of the root module returns
         self.on_neuron_output = None  # called as (index, output) when a spiking neuron returns
+        # Leaf fast path (see ``dispatch``): modules whose calls may be counted from their input.
+        self.leaf_indices: frozenset[int] = frozenset()
+        self.on_leaf_enter = None  # called as (index, module, args) -> bool (True: counted)
+        self.on_leaf_exit = None  # called after a leaf call that was counted returns
         self.calls = [0] * len(self.names)
         self.forwards = 0
         self._steps = [0] * len(self.names)
         self._handles: list = []
+        self._leaf_counted: list[bool] = []  # per running leaf call: counted by the fast path
 
     def attach(self) -> None:
         """Register the hooks (called on entering the profiler)."""
@@ -55,6 +60,7 @@ class ScopeTracker:
             handle.remove()
         self._handles.clear()
         self.stack.clear()
+        self._leaf_counted.clear()
         self.neuron_depth = 0
 
     def new_sequence(self) -> None:
@@ -70,6 +76,7 @@ class ScopeTracker:
     def _make_enter(self, index: int):
         is_neuron = index in self.neuron_kinds
         is_root = index == 0
+        is_leaf = index in self.leaf_indices
 
         def enter(module, args):
             if is_root and not self.stack:
@@ -83,14 +90,19 @@ class ScopeTracker:
                 self.neuron_depth += 1
             if is_neuron != inside_neuron and self.on_neuron_scope is not None:
                 self.on_neuron_scope(is_neuron)
+            if is_leaf:
+                self._leaf_counted.append(self.on_leaf_enter(index, module, args))
 
         return enter
 
     def _make_exit(self, index: int):
         is_neuron = index in self.neuron_kinds
         is_root = index == 0
+        is_leaf = index in self.leaf_indices
 
         def leave(module, args, output):
+            if is_leaf and self._leaf_counted and self._leaf_counted.pop():
+                self.on_leaf_exit()
             if is_neuron and output is not None and self.on_neuron_output is not None:
                 self.on_neuron_output(index, output)  # still suspended: its ops are not counted
             if self.stack and self.stack[-1] == index:

@@ -20,16 +20,18 @@ For every product the count is decided *per operand*, on device, without a host 
 * both spikes -> ACs = coincidences, the (i, k, j) with both factors non-zero
   (``sum_k nnz(col k of A) * nnz(row k of B)``).
 
-The hot path uses only float arithmetic (abs, sign, sums: several times faster on CPU than
-comparisons producing bool tensors) and records, per op, a few 0-d device tensors
-(``OpTerms``); the MAC/AC split is computed from them in bulk (``finalise``), exactly, in
-float64 (integers exact to 2^53) before conversion to int64.
+Deferred, batched evaluation. The hot path does one device op per operand to classify: a
+private copy ``|x|`` (so later in-place changes to ``x`` cannot affect the count), recorded
+with the op's host integers under a *group key* (op kind, shapes, dtypes, device). ``fold``
+later stacks the copies of every group (the same op site across forwards shares a key) and
+computes all the terms with a few bulk ops per group, exactly: float arithmetic for the
+classification (abs, sign, sums: faster on CPU than bool comparisons) and float64 sums of
+0/1 values (integers exact to 2^53) before conversion to int64.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass
 from functools import lru_cache
 from math import prod
 
@@ -46,33 +48,12 @@ def is_spike_tensor(x: torch.Tensor) -> bool:
     return bool(((a == 0) | (a == a.max())).all())
 
 
-@dataclass
-class OpTerms:
-    """One synaptic op's counting terms (0-d device tensors) and host integers.
-
-    ``*_bad`` is 0 iff that operand is a spike tensor; ``*_work`` times the host ``*_mult`` is
-    its ACs if it is the only spike operand; ``ab_work`` is the ACs (coincidences) if both are.
-    """
-
-    a_bad: torch.Tensor
-    b_bad: torch.Tensor
-    a_work: torch.Tensor
-    b_work: torch.Tensor
-    ab_work: torch.Tensor
-    input_nnz: torch.Tensor
-    a_mult: int
-    b_mult: int
-    dense_macs: int
-    input_numel: int
-
-
 class OperandClassifier:
-    """Knows which parameters are spike tensors; device constants for 'nothing to count'."""
+    """Knows which parameters are spike tensors."""
 
     def __init__(self, params: Iterable[torch.Tensor]):
         # One host read per parameter at start-up, never in the hot path.
         self._param_spike = {p.untyped_storage().data_ptr(): is_spike_tensor(p.detach()) for p in params}
-        self._consts: dict[torch.device, tuple[torch.Tensor, torch.Tensor]] = {}
 
     def param_spike(self, x: torch.Tensor) -> bool | None:
         """True/False for a parameter (or a view of one), None for any other tensor."""
@@ -80,91 +61,83 @@ class OperandClassifier:
             return None
         return self._param_spike.get(x.untyped_storage().data_ptr())
 
-    def consts(self, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-        """(zero, one) as float64 0-d tensors on ``device``."""
-        c = self._consts.get(device)
-        if c is None:
-            c = self._consts[device] = (
-                torch.zeros((), dtype=torch.float64, device=device),
-                torch.ones((), dtype=torch.float64, device=device),
-            )
-        return c
+
+# Operand roles, from the classifier: dense (not counted, not classified), an input to
+# classify, a parameter known to be a spike tensor (counted, not an input).
+DENSE, INPUT, SPIKE_PARAM = 0, 1, 2
 
 
-class _Side:
-    """One operand: ``nz`` (float 0/1 non-zero mask) and ``bad`` (0 iff spike), or nothing.
-
-    ``nz`` is None for a known-dense operand (a non-spike parameter, or the softmax output in
-    fused attention); it is then neither classified nor counted as an input.
-    """
-
-    __slots__ = ("nz", "bad", "is_input")
-
-    def __init__(
-        self, x: torch.Tensor | None, classifier: OperandClassifier, zero: torch.Tensor, one: torch.Tensor
-    ):
-        self.nz: torch.Tensor | None = None
-        self.bad = one
-        self.is_input = False
-        if x is None or x.numel() == 0:
-            return
-        param = classifier.param_spike(x)
-        if param is False:
-            return
-        if x.dtype == torch.bool:
-            x = x.to(torch.float32)
-        a = x.abs()
-        self.nz = a.sign()
-        if param is True:
-            self.bad = zero
-        else:
-            # |x| - max|x| * sign|x| is <= 0 everywhere (exactly: distinct floats differ), so its
-            # sum is 0 iff every term is 0.
-            self.bad = torch.addcmul(a, self.nz, a.amax(), value=-1).sum()
-            self.is_input = True
+def operand(x: torch.Tensor | None, classifier: OperandClassifier) -> tuple[int, torch.Tensor | None]:
+    """(role, private ``|x|`` copy or None) of one operand; the only device op of the hot path."""
+    if x is None or x.numel() == 0:
+        return DENSE, None
+    param = classifier.param_spike(x)
+    if param is False:
+        return DENSE, None
+    a = x.to(torch.float32) if x.dtype == torch.bool else x.abs()
+    return (SPIKE_PARAM if param else INPUT), a
 
 
-def _total(t: torch.Tensor, dim=None) -> torch.Tensor:
-    """Sum of a 0/1 float tensor, exact (float64 accumulation for very large tensors)."""
-    dtype = torch.float64 if t.numel() >= FLOAT32_EXACT else None
-    return t.sum(dtype=dtype) if dim is None else t.sum(dim=dim, dtype=dtype)
+def _dtype(a: torch.Tensor | None):
+    return None if a is None else a.dtype
 
 
-def matmul_terms(
+# An operand of at least this many elements is classified and reduced at once, while it is still
+# in the CPU cache (several times faster than re-reading a deferred copy later); smaller ones
+# are deferred and batched, which saves the per-op dispatch cost of the small reductions.
+HOT_NUMEL = 2**15
+
+
+def _sum(t: torch.Tensor, dim, per_output: int) -> torch.Tensor:
+    """float64 sums of a 0/1 float tensor over ``dim``, exact: float32 accumulation (several times
+    faster) while each output sums fewer than 2^24 elements."""
+    if per_output < FLOAT32_EXACT and t.dtype == torch.float32:
+        return t.sum(dim=dim).double()
+    return t.sum(dim=dim, dtype=torch.float64)
+
+
+def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int, ...] | None, hot: bool):
+    """(role, pending value, form) of one operand: the ``|x|`` copy ("copy"), or for a large operand
+    ``(bad, non-zeros summed over dims)`` computed now ("reduced"); ``dims=None``: over all."""
+    role, a = operand(x, classifier)
+    if a is None or not hot or a.numel() < HOT_NUMEL:
+        return role, a, "copy"
+    nz = a.sign()
+    if role == SPIKE_PARAM:
+        bad = torch.zeros((), dtype=torch.float64, device=a.device)
+    else:
+        bad = torch.addcmul(a, nz, a.amax(), value=-1).sum().double()
+    per_output = a.numel() if dims is None else prod(a.shape[d] for d in dims)
+    return role, (bad, _sum(nz, dims, per_output)), "reduced"
+
+
+def matmul_record(
     a: torch.Tensor | None,
     b: torch.Tensor,
     classifier: OperandClassifier,
     *,
     a_shape: tuple[int, int, int] | None = None,
-) -> OpTerms:
-    """Terms of a batched product ``(batch, m, k) @ (batch, k, n)``; ``a=None``: dense, ``a_shape``."""
+) -> tuple[tuple, int, int, int, int, object, object]:
+    """Record of a batched product ``(batch, m, k) @ (batch, k, n)``; ``a=None``: dense, ``a_shape``.
+
+    Returns ``(group key, dense MACs, a_mult, b_mult, input numel, pending a, pending b)``.
+    Both operands possibly spikes: the coincidences need non-zeros of A per (batch, k) (sum over
+    m) and of B per (batch, k) (sum over n); else each operand's total.
+    """
     batch, m, k = a.shape if a is not None else a_shape
     n = b.shape[-1]
-    zero, one = classifier.consts(b.device)
-    sa, sb = _Side(a, classifier, zero, one), _Side(b, classifier, zero, one)
-    a_work = b_work = ab_work = in_nnz = zero
-    col_a = row_b = None
-    need_coincidences = sa.nz is not None and sb.nz is not None
-    if sa.nz is not None:
-        if need_coincidences:
-            col_a = _total(sa.nz, dim=1)  # (batch, k): non-zeros of A per inner index
-            a_work = col_a.sum()
-        else:
-            a_work = _total(sa.nz)
-        if sa.is_input:
-            in_nnz = a_work
-    if sb.nz is not None:
-        if need_coincidences:
-            row_b = _total(sb.nz, dim=2)  # (batch, k)
-            b_work = row_b.sum()
-        else:
-            b_work = _total(sb.nz)
-        if sb.is_input:
-            in_nnz = b_work if in_nnz is zero else in_nnz + b_work
-    if need_coincidences:
-        ab_work = (col_a.double() * row_b.double()).sum()
-    in_numel = (a.numel() if sa.is_input else 0) + (b.numel() if sb.is_input else 0)
-    return OpTerms(sa.bad, sb.bad, a_work, b_work, ab_work, in_nnz, n, m, batch * m * k * n, in_numel)
+    both = (a is not None and a.numel() > 0 and classifier.param_spike(a) is not False) and (
+        b.numel() > 0 and classifier.param_spike(b) is not False
+    )
+    ra, pa, fa = _side(a, classifier, (1,) if both else None, True)
+    rb, pb, fb = _side(b, classifier, (2,) if both else None, True)
+    in_numel = (a.numel() if ra == INPUT else 0) + (b.numel() if rb == INPUT else 0)
+    key = ("mm", ra, rb, (batch, m, k, n), fa, fb, _pending_dtype(pa), _pending_dtype(pb), b.device)
+    return key, batch * m * k * n, n, m, in_numel, pa, pb
+
+
+def _pending_dtype(p):
+    return None if p is None else (p.dtype if isinstance(p, torch.Tensor) else p[1].dtype)
 
 
 @lru_cache(maxsize=256)
@@ -224,65 +197,55 @@ def _expand(v, n: int) -> tuple[int, ...]:
     return v * n if len(v) == 1 else v
 
 
-def conv_terms(
+def conv_record(
     x: torch.Tensor,
     w: torch.Tensor,
-    out: torch.Tensor,
+    out_spatial: tuple[int, ...],
     stride,
     padding,
     dilation,
     transposed: bool,
     groups: int,
     classifier: OperandClassifier,
-) -> OpTerms:
-    """Terms of ``aten.convolution`` (any dimensionality, groups, padding, stride, dilation).
+) -> tuple[tuple, int, int, int, int, torch.Tensor | None, torch.Tensor | None]:
+    """Record of ``aten.convolution`` (any dimensionality, groups, padding, stride, dilation).
 
     Dense MACs follow fvcore/``FlopCounterMode`` (padding positions included): output size x
     fan-in for a convolution, input size x fan-in for a transposed one. ACs of a spike input
     are exact: sum over non-zero inputs of (windows reading that position) x (output channels
-    per group), so zero padding and stride edges are accounted for.
+    per group), so zero padding and stride edges are accounted for (see ``fold``).
     """
     nd = x.dim() - 2
-    kernel = tuple(w.shape[2:])
     stride, padding, dilation = _expand(stride, nd), _expand(padding, nd), _expand(dilation, nd)
-    in_spatial, out_spatial = tuple(x.shape[2:]), tuple(out.shape[2:])
-    dense = (x if transposed else out).numel() * w[0].numel()
+    in_spatial = tuple(x.shape[2:])
+    fan_in = prod(w.shape[1:])
+    dense = (x.numel() if transposed else x.shape[0] * w.shape[0] * prod(out_spatial)) * fan_in
     out_channels_per_group = w.shape[1] if transposed else w.shape[0] // groups
-    zero, one = classifier.consts(x.device)
-    sx, sw = _Side(x, classifier, zero, one), _Side(w, classifier, zero, one)
-    a_work = b_work = ab_work = in_nnz = zero
-    if sx.nz is not None:
-        positions = _total(sx.nz, dim=(0, 1))  # (spatial...): non-zeros per input position
-        fmap = conv_fanout_map(
-            in_spatial, out_spatial, kernel, stride, padding, dilation, transposed, x.device
-        )
-        a_work = (positions.double() * fmap).sum()
-        if sx.is_input:
-            in_nnz = positions.sum()
-    if sw.nz is not None:
-        b_work = _total(sw.nz)
-        if sw.is_input:
-            in_nnz = b_work if in_nnz is zero else in_nnz + b_work
-        if sx.nz is not None:
-            # Both operands may be spikes (rare: binary/ternary weights, or an activation used as
-            # the weight): count coincidences with a real convolution of the two masks.
-            ab_work = _mask_coincidences(
-                sx.nz, sw.nz, out_spatial, stride, padding, dilation, transposed, groups
-            )
+    # Both operands possibly spikes (rare): the coincidences need both masks, kept as copies.
+    both = classifier.param_spike(w) is not False and x.numel() > 0 and w.numel() > 0
+    rx, ax, fx = _side(x, classifier, (0, 1), not both)
+    rw, aw, fw = _side(w, classifier, None, not both)
     uses_per_weight = x.shape[0] * prod(in_spatial if transposed else out_spatial)
-    in_numel = (x.numel() if sx.is_input else 0) + (w.numel() if sw.is_input else 0)
-    return OpTerms(
-        sx.bad,
-        sw.bad,
-        a_work,
-        b_work,
-        ab_work,
-        in_nnz,
-        out_channels_per_group,
-        uses_per_weight,
-        dense,
-        in_numel,
+    in_numel = (x.numel() if rx == INPUT else 0) + (w.numel() if rw == INPUT else 0)
+    key = (
+        "conv",
+        rx,
+        rw,
+        tuple(x.shape),
+        tuple(w.shape),
+        out_spatial,
+        stride,
+        padding,
+        dilation,
+        bool(transposed),
+        groups,
+        fx,
+        fw,
+        _pending_dtype(ax),
+        _pending_dtype(aw),
+        x.device,
     )
+    return key, dense, out_channels_per_group, uses_per_weight, in_numel, ax, aw
 
 
 def _mask_coincidences(
@@ -309,18 +272,101 @@ def _mask_coincidences(
     return both.sum()
 
 
-FIELDS = ("a_bad", "b_bad", "a_work", "b_work", "ab_work", "input_nnz")
+def _stack(tensors: list[torch.Tensor]) -> torch.Tensor:
+    return tensors[0].unsqueeze(0) if len(tensors) == 1 else torch.stack(tensors)
+
+
+def _side_terms(pending: list, role: int, form: str, shape: tuple[int, ...], dims):
+    """(``bad`` (R,), non-zeros summed over ``dims`` (R, ...), ``nz`` masks or None), float64."""
+    r = len(pending)
+    if form == "reduced":
+        return _stack([p[0] for p in pending]), _stack([p[1] for p in pending]), None
+    flat = _stack(pending).reshape(r, -1)
+    nz = flat.sign()
+    if role == SPIKE_PARAM:
+        bad = torch.zeros(r, dtype=torch.float64, device=flat.device)
+    else:
+        # |x| - max|x| * sign|x| is <= 0 everywhere (exactly: distinct floats differ), so its sum
+        # is 0 iff every term is 0.
+        bad = torch.addcmul(flat, nz, flat.amax(dim=1, keepdim=True), value=-1).sum(dim=1).double()
+    if dims is None:
+        return bad, _sum(nz, 1, nz.shape[1]), nz
+    summed = _sum(nz.view(r, *shape), tuple(d + 1 for d in dims), prod(shape[d] for d in dims))
+    return bad, summed, nz
+
+
+def fold_group(key: tuple, a_pending: list, b_pending: list) -> tuple[torch.Tensor, ...]:
+    """Terms of the R records of one group, each a float64 (R,) tensor:
+    ``a_bad, b_bad, a_work, b_work, ab_work, input_nnz``.
+
+    ``*_bad`` is 0 iff that operand is a spike tensor; ``*_work`` times the host ``*_mult`` is
+    its ACs if it is the only spike operand; ``ab_work`` is the ACs (coincidences) if both are.
+    """
+    kind, ra, rb = key[:3]
+    r = len(a_pending) if ra != DENSE else len(b_pending)
+    device = key[-1]
+    zero = torch.zeros(r, dtype=torch.float64, device=device)
+    one = torch.ones(r, dtype=torch.float64, device=device)
+    a_bad = b_bad = one
+    a_work = b_work = ab_work = in_nnz = a_nnz = zero
+    both = ra != DENSE and rb != DENSE
+    if kind == "mm":
+        batch, m, k, n = key[3]
+        fa, fb = key[4], key[5]
+        if ra != DENSE:
+            a_bad, a_sum, _ = _side_terms(a_pending, ra, fa, (batch, m, k), (1,) if both else None)
+        if rb != DENSE:
+            b_bad, b_sum, _ = _side_terms(b_pending, rb, fb, (batch, k, n), (2,) if both else None)
+        if both:  # a_sum, b_sum: (R, batch, k) non-zeros of A and of B per inner index
+            a_work, b_work = a_sum.sum(dim=(1, 2)), b_sum.sum(dim=(1, 2))
+            ab_work = (a_sum * b_sum).sum(dim=(1, 2))
+        else:
+            if ra != DENSE:
+                a_work = a_sum
+            if rb != DENSE:
+                b_work = b_sum
+        a_nnz = a_work
+    else:
+        x_shape, w_shape, out_spatial, stride, padding, dilation, transposed, groups, fx, fw = key[3:13]
+        nz_x = nz_w = None
+        if ra != DENSE:
+            # positions: (R, spatial...) non-zeros per input position
+            a_bad, positions, nz_x = _side_terms(a_pending, ra, fx, x_shape, (0, 1))
+            fmap = conv_fanout_map(
+                x_shape[2:], out_spatial, w_shape[2:], stride, padding, dilation, transposed, device
+            )
+            spatial = tuple(range(1, len(x_shape) - 1))
+            a_work = (positions * fmap).sum(dim=spatial)
+            a_nnz = positions.sum(dim=spatial)
+        if rb != DENSE:
+            b_bad, b_work, nz_w = _side_terms(b_pending, rb, fw, w_shape, None)
+        if both:
+            # Both operands may be spikes (rare: binary/ternary weights, or an activation used as
+            # the weight): count coincidences with a real convolution of the two masks.
+            ab_work = torch.stack(
+                [
+                    _mask_coincidences(
+                        xa.view(x_shape), wb.view(w_shape), out_spatial, stride, padding, dilation,
+                        transposed, groups,
+                    )
+                    for xa, wb in zip(nz_x, nz_w, strict=True)
+                ]
+            )
+    if ra == INPUT:
+        in_nnz = a_nnz
+    if rb == INPUT:
+        in_nnz = b_work if ra != INPUT else in_nnz + b_work
+    return a_bad, b_bad, a_work, b_work, ab_work, in_nnz
 
 
 def finalise(
-    columns: dict[str, torch.Tensor], a_mult: torch.Tensor, b_mult: torch.Tensor, dense: torch.Tensor
+    terms: list[torch.Tensor], a_mult: torch.Tensor, b_mult: torch.Tensor, dense: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """MACs, ACs and input non-zeros per op (int64) from stacked ``FIELDS`` and host columns (float64)."""
-    a = (columns["a_bad"] == 0).double()
-    b = (columns["b_bad"] == 0).double()
+    """MACs, ACs and input non-zeros per op (int64) from ``fold_group`` terms and host columns (float64)."""
+    a_bad, b_bad, a_work, b_work, ab_work, input_nnz = terms
+    a = (a_bad == 0).double()
+    b = (b_bad == 0).double()
     na, nb = 1 - a, 1 - b
     macs = dense * na * nb
-    acs = (
-        a * b * columns["ab_work"] + a * nb * columns["a_work"] * a_mult + na * b * columns["b_work"] * b_mult
-    )
-    return macs.round().long(), acs.round().long(), columns["input_nnz"].double().round().long()
+    acs = a * b * ab_work + a * nb * a_work * a_mult + na * b * b_work * b_mult
+    return macs.round().long(), acs.round().long(), input_nnz.round().long()
