@@ -79,7 +79,11 @@ def profile(
     env: str | None = typer.Option(None, help="highway | roundabout  [default: each checkpoint's]"),
     episodes: int = typer.Option(20, help="Greedy episodes per model; episode i resets with seed + i."),
     seed: int = typer.Option(0, help="Seed of the first episode (environment and rate encoder)."),
-    out: Path = typer.Option(..., "--out", help="Report folder (created if its parent exists)."),
+    out: Path | None = typer.Option(
+        None,
+        "--out",
+        help="Report folder (created if its parent exists)  [default: reports/<first checkpoint's name>]",
+    ),
     energy_table: str | None = typer.Option(None, "--energy-table", help=_TABLE_HELP),
     e_mac: float | None = typer.Option(None, "--e-mac", help="User table: pJ per MAC (with --e-ac)."),
     e_ac: float | None = typer.Option(None, "--e-ac", help="User table: pJ per accumulate (with --e-mac)."),
@@ -98,6 +102,10 @@ def profile(
         for fmt in formats:
             check_choice("format", fmt, FORMATS)
         table = resolve_table(energy_table, e_mac, e_ac)
+        if out is None:
+            extra = f"-and-{len(checkpoints) - 1}-more" if len(checkpoints) > 1 else ""
+            out = Path("reports") / f"{checkpoints[0].stem}{extra}"
+            out.parent.mkdir(exist_ok=True)
         out = out.expanduser()
         if not out.parent.resolve().is_dir():
             raise SpikeprofError(f"output folder's parent does not exist: {out.parent.resolve()}")
