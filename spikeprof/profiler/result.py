@@ -25,18 +25,15 @@ def _ratio(num: int, den: int) -> float:
     return num / den if den else math.nan
 
 
-@dataclass(frozen=True)
-class StepProfile:
-    """Spike counts of one neuron layer at time step ``t``, summed over sequences and batch."""
+class _SpikeRates:
+    """Density (count_nonzero / numel, so +1 and -1 never cancel) and +1 / -1 rates; NaN without outputs."""
 
-    t: int
-    neuron_outputs: int
     spikes_pos: int
     spikes_neg: int
+    neuron_outputs: int
 
     @property
     def density(self) -> float:
-        """Fraction of outputs that are non-zero (+1 or -1)."""
         return _ratio(self.spikes_pos + self.spikes_neg, self.neuron_outputs)
 
     @property
@@ -49,7 +46,18 @@ class StepProfile:
 
 
 @dataclass(frozen=True)
-class LayerProfile:
+class StepProfile(_SpikeRates):
+    """Spike counts of one neuron layer at time step ``t``, summed over sequences and batch."""
+
+    t: int
+    neuron_outputs: int
+    spikes_pos: int
+    spikes_neg: int
+
+
+
+@dataclass(frozen=True)
+class LayerProfile(_SpikeRates):
     """Totals for one module (by fully-qualified name), over all its calls."""
 
     name: str
@@ -87,18 +95,6 @@ class LayerProfile:
         """Outputs per call (layer size x batch); NaN for non-neuron layers."""
         return _ratio(self.neuron_outputs, self.calls) if self.is_neuron else math.nan
 
-    @property
-    def density(self) -> float:
-        """Output spike density ``count_nonzero / numel`` over all calls; NaN for non-neurons."""
-        return _ratio(self.spikes_pos + self.spikes_neg, self.neuron_outputs)
-
-    @property
-    def pos_rate(self) -> float:
-        return _ratio(self.spikes_pos, self.neuron_outputs)
-
-    @property
-    def neg_rate(self) -> float:
-        return _ratio(self.spikes_neg, self.neuron_outputs)
 
     @property
     def input_density(self) -> float:
