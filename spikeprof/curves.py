@@ -33,7 +33,7 @@ from typing import Any
 
 from spikeprof.dqn import EVAL_COLUMNS
 from spikeprof.errors import SpikeprofError, check_positive
-from spikeprof.report import atomic_write, atomic_write_text, csv_text
+from spikeprof.report import _figure, _save, atomic_write, atomic_write_text, csv_text
 
 CURVE_COLUMNS = ("run", "variant", "step", "return_mean", "return_std", "crash_per_episode", "crash_per_step",
                  "speed_mean", "density_mean")
@@ -192,18 +192,7 @@ def write_curves(out: Path, runs: Sequence[RunCurves], *, density_note: str = ""
 # -- figures ----------------------------------------------------------------------------------
 
 
-def _figure(width: float, height: float):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt, plt.figure(figsize=(width, height), dpi=110)
-
-
-def _save(plt, fig, path: Path) -> None:
-    fig.savefig(path, format="png", metadata={"Software": None})
-    plt.close(fig)
+# The figure helpers are report.py's, so every spikeprof PNG has the same size, dpi and metadata.
 
 
 def _step_axis(ax) -> None:
