@@ -8,11 +8,11 @@ Ops run outside the model's forward (the caller's own tensor code) are not count
 
 Leaf fast path. The Python dispatch of an aten op costs several microseconds, and a plain
 ``nn.Linear``, ``nn.Conv1d/2d/3d`` or ``nn.LayerNorm`` dispatches two to six of them. For these
-exact classes (no subclass, no hook but the profiler's, a plain floating-point input, no
-autocast, not inside a neuron) the module's counts are taken from its input and parameters on
-entry, with the same record functions and the same numbers as the aten path (checked by the
-tests), and the mode stops intercepting until the module returns. Anything else takes the aten
-path.
+exact classes (no subclass, one plain floating-point input, no autocast, not inside a
+neuron; the user's hooks run outside the counted call, see ``scopes``) the module's counts
+are taken from its input and parameters on entry, with the same record functions and the
+same numbers as the aten path (checked by the tests), and the mode stops intercepting until
+the module returns. Anything else takes the aten path.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from math import prod
 
 import torch
 from torch import nn
-from torch.nn.modules import module as _module
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from spikeprof.errors import SpikeprofError
@@ -127,10 +126,6 @@ class CountingMode(TorchDispatchMode):
             or self.scopes.neuron_depth
             or len(args) != 1
             or type(args[0]) is not torch.Tensor
-            or len(module._forward_pre_hooks) != 1
-            or len(module._forward_hooks) != 1
-            or _module._global_forward_pre_hooks
-            or _module._global_forward_hooks
             or _any_autocast()
             or not self._innermost()
         ):

@@ -1,9 +1,14 @@
-"""Which module is running: a stack of fully-qualified module names, kept by forward hooks.
+"""Which module is running: a stack of fully-qualified module names, kept by forward wrappers.
 
-Every module of the profiled model gets a forward pre-hook (push) and an ``always_call``
-forward hook (pop), so an op is attributed to the innermost running module, by its
+While profiling, every module of the model has its ``forward`` wrapped (an instance attribute,
+removed again on exit): the wrapper pushes the module's index, runs the original forward and
+pops it, also when it raises, so an op is attributed to the innermost running module, by its
 ``named_modules()`` name (the root is ``"(root)"``). A module reachable under several names
 (shared) is registered once under its first name, so all its calls add up in one row.
+Wrapping ``forward`` rather than registering forward hooks keeps ``nn.Module.__call__`` on
+its fast path: one Python call per module call instead of two hooks and the hook machinery.
+The user's own hooks still run, outside the wrapper: ops run by a hook count for the calling
+(parent) module.
 
 Time steps. A spiking neuron's time index ``t`` is the number of times that neuron module has
 been called since the current *sequence* started. With ``sequence="forward"`` (default) a
@@ -42,25 +47,27 @@ class ScopeTracker:
         # Leaf fast path (see ``dispatch``): modules whose calls may be counted from their input.
         self.leaf_indices: frozenset[int] = frozenset()
         self.on_leaf_enter = None  # called as (index, module, args) -> bool (True: counted)
-        self.on_leaf_exit = None  # called after a leaf call that was counted returns
+        self.on_leaf_exit = None  # called after a leaf call that was counted returns (or raises)
         self.calls = [0] * len(self.names)
         self.forwards = 0
         self._steps = [0] * len(self.names)
-        self._handles: list = []
-        self._leaf_counted: list[bool] = []  # per running leaf call: counted by the fast path
+        self._patched: list[tuple[nn.Module, object]] = []  # (module, its own instance forward)
 
     def attach(self) -> None:
-        """Register the hooks (called on entering the profiler)."""
+        """Wrap every module's ``forward`` (called on entering the profiler)."""
         for index, module in enumerate(self.modules):
-            self._handles.append(module.register_forward_pre_hook(self._make_enter(index)))
-            self._handles.append(module.register_forward_hook(self._make_exit(index), always_call=True))
+            own = module.__dict__.get("forward", _MISSING)  # an instance-level forward of its own
+            module.forward = self._wrap(index, module, module.forward)
+            self._patched.append((module, own))
 
     def detach(self) -> None:
-        for handle in self._handles:
-            handle.remove()
-        self._handles.clear()
+        for module, own in self._patched:
+            if own is _MISSING:
+                module.__dict__.pop("forward", None)
+            else:
+                module.__dict__["forward"] = own
+        self._patched.clear()
         self.stack.clear()
-        self._leaf_counted.clear()
         self.neuron_depth = 0
 
     def new_sequence(self) -> None:
@@ -73,46 +80,47 @@ class ScopeTracker:
         self._steps[index] = t + 1
         return t
 
-    def _make_enter(self, index: int):
+    def _wrap(self, index: int, module: nn.Module, forward):
         is_neuron = index in self.neuron_kinds
         is_root = index == 0
         is_leaf = index in self.leaf_indices
+        neurons = self.neuron_kinds
+        stack = self.stack
 
-        def enter(module, args):
-            if is_root and not self.stack:
+        def call(*args, **kwargs):
+            if is_root and not stack:
                 self.forwards += 1
                 if self.sequence == "forward":
                     self._steps = [0] * len(self.names)
-            inside_neuron = bool(self.stack) and self.stack[-1] in self.neuron_kinds
-            self.stack.append(index)
+            parent_is_neuron = bool(stack) and stack[-1] in neurons
+            stack.append(index)
             self.calls[index] += 1
             if is_neuron:
                 self.neuron_depth += 1
-            if is_neuron != inside_neuron and self.on_neuron_scope is not None:
+            if is_neuron != parent_is_neuron and self.on_neuron_scope is not None:
                 self.on_neuron_scope(is_neuron)
-            if is_leaf:
-                self._leaf_counted.append(self.on_leaf_enter(index, module, args))
+            counted = is_leaf and not kwargs and self.on_leaf_enter(index, module, args)
+            output = None
+            try:
+                output = forward(*args, **kwargs)
+            finally:
+                if counted:
+                    self.on_leaf_exit()
+                if is_neuron and output is not None and self.on_neuron_output is not None:
+                    self.on_neuron_output(index, output)  # still suspended: its ops are not counted
+                if stack and stack[-1] == index:
+                    stack.pop()
+                    if is_root and not stack and self.on_root_exit is not None:
+                        self.on_root_exit()
+                    if is_neuron:
+                        self.neuron_depth -= 1
+                    parent_is_neuron = bool(stack) and stack[-1] in neurons
+                    if is_neuron != parent_is_neuron and self.on_neuron_scope is not None:
+                        self.on_neuron_scope(parent_is_neuron)
+            return output
 
-        return enter
+        call.__wrapped__ = forward
+        return call
 
-    def _make_exit(self, index: int):
-        is_neuron = index in self.neuron_kinds
-        is_root = index == 0
-        is_leaf = index in self.leaf_indices
 
-        def leave(module, args, output):
-            if is_leaf and self._leaf_counted and self._leaf_counted.pop():
-                self.on_leaf_exit()
-            if is_neuron and output is not None and self.on_neuron_output is not None:
-                self.on_neuron_output(index, output)  # still suspended: its ops are not counted
-            if self.stack and self.stack[-1] == index:
-                self.stack.pop()
-                if is_root and not self.stack and self.on_root_exit is not None:
-                    self.on_root_exit()
-                if is_neuron:
-                    self.neuron_depth -= 1
-                inside_neuron = bool(self.stack) and self.stack[-1] in self.neuron_kinds
-                if is_neuron != inside_neuron and self.on_neuron_scope is not None:
-                    self.on_neuron_scope(inside_neuron)
-
-        return leave
+_MISSING = object()
