@@ -319,3 +319,32 @@ def test_backward_pass_is_not_counted_as_forward_work():
     assert model.fc1.weight.grad is not None
     for column in ("dense_macs", "macs", "acs", "other_ops", "neuron_outputs"):
         assert with_backward.total(column) == forward_only.total(column), column
+
+
+def test_profiler_leaves_modules_as_they_were_also_after_an_error():
+    model = LinearLifLinear(num_steps=2).eval()
+    custom = model.fc2.forward  # an instance-level forward of the user's own must come back
+    model.fc2.forward = lambda x: custom(x) * 2
+    own_fc2 = model.fc2.forward
+    with torch.no_grad(), pytest.raises(RuntimeError), profile(model):
+        model(torch.zeros(1, 5))  # wrong width: fc1 raises inside the profiled forward
+    assert "forward" not in model.__dict__ and "forward" not in model.fc1.__dict__
+    assert model.fc2.forward is own_fc2
+    with torch.no_grad(), profile(model) as prof:  # and it profiles again from a clean state
+        model(torch.ones(1, 4))
+    result = prof.result()
+    assert result.forwards == 1 and result.layer("fc1").calls == 2
+
+
+def test_user_hooks_still_run_and_a_pre_hook_changed_input_is_what_is_counted():
+    fc = nn.Linear(3, 2, bias=False)
+    seen = []
+    fc.register_forward_pre_hook(lambda m, args: (torch.zeros_like(args[0]),))  # every input -> 0
+    fc.register_forward_hook(lambda m, args, out: seen.append(out.shape))
+    model = nn.Sequential(fc).eval()
+    with torch.no_grad(), profile(model) as prof:
+        model(torch.ones(4, 3))
+    layer = prof.result().layer("0")
+    assert seen == [torch.Size([4, 2])]
+    # The Linear read the hook's all-zero input: a spike tensor with no events -> 0 ACs, 0 MACs.
+    assert (layer.dense_macs, layer.macs, layer.acs, layer.input_nnz) == (4 * 3 * 2, 0, 0, 0)
