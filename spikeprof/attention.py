@@ -110,11 +110,14 @@ class SpikingCrossAttention(_SpikingAttentionBase):
 
     def forward(self, xq: torch.Tensor, xkv: torch.Tensor) -> torch.Tensor:
         q, k, v = self._spikes("q", xq), self._spikes("k", xkv), self._spikes("v", xkv)
+        shape = q.shape
+        # 3-D operands for bmm (a 4-D ``@`` expands and reshapes around each product).
+        q, k, v = (x.reshape(-1, *x.shape[2:]) for x in (q, k, v))
         if self.order == "qk_first":
-            mixed = (q @ k.transpose(-2, -1)) @ v
+            mixed = torch.bmm(torch.bmm(q, k.transpose(-2, -1)), v)
         else:
-            mixed = q @ (k.transpose(-2, -1) @ v)
-        attn = step_over_time(self.attn_lif, self.scale(mixed), self.num_steps)
+            mixed = torch.bmm(q, torch.bmm(k.transpose(-2, -1), v))
+        attn = step_over_time(self.attn_lif, self.scale(mixed.view(shape)), self.num_steps)
         return self._project_out(attn)
 
 
@@ -162,15 +165,21 @@ class TernaryTemporalAttention(_SpikingAttentionBase):
         return split_heads(step_over_time(tsn, bn(proj(x)), self.num_steps), self.num_heads)
 
     def forward(self, xq: torch.Tensor, xkv: torch.Tensor) -> torch.Tensor:
-        T = self.num_steps
-        q = self._ternary("q", xq).unflatten(0, (T, -1))
-        k_t = self._ternary("k", xkv).transpose(-2, -1).unflatten(0, (T, -1))
-        v = split_heads(self.v_proj(xkv), self.num_heads).unflatten(0, (T, -1))
+        T, H = self.num_steps, self.num_heads
+        # Per step, 3-D [B*H, ., .] operands for bmm: a 4-D ``@`` would re-expand and reshape its
+        # operands at every step (several extra ops each, which a dispatch-level profiler pays for).
+        q = self._ternary("q", xq)
+        batch_heads, nq = q.shape[0] // T * H, q.shape[2]
+        q = q.reshape(T, batch_heads, nq, -1).unbind(0)
+        k_t = self._ternary("k", xkv).transpose(-2, -1)
+        k_t = k_t.reshape(T, batch_heads, *k_t.shape[2:]).unbind(0)
+        v = split_heads(self.v_proj(xkv), H)
+        v = v.reshape(T, batch_heads, *v.shape[2:]).unbind(0)
         mixed = []
         for t in range(T):
-            score = q[t] @ k_t[t]
+            score = torch.bmm(q[t], k_t[t])
             if self.scale is not None:
                 score = self.scale(score)
             attn, _ = self.attn_lif(score)
-            mixed.append(attn @ v[t])
-        return self._project_out(torch.stack(mixed).flatten(0, 1))
+            mixed.append(torch.bmm(attn, v[t]))
+        return self._project_out(torch.stack(mixed).view(T * batch_heads // H, H, nq, -1))

@@ -348,3 +348,37 @@ def test_user_hooks_still_run_and_a_pre_hook_changed_input_is_what_is_counted():
     assert seen == [torch.Size([4, 2])]
     # The Linear read the hook's all-zero input: a spike tensor with no events -> 0 ACs, 0 MACs.
     assert (layer.dense_macs, layer.macs, layer.acs, layer.input_nnz) == (4 * 3 * 2, 0, 0, 0)
+
+
+def _spike_pattern(kind: str, shape: tuple[int, int]) -> torch.Tensor:
+    gen = torch.Generator().manual_seed(1)
+    mask = torch.rand(shape, generator=gen) < 0.3
+    signs = torch.where(torch.rand(shape, generator=gen) < 0.5, -1.0, 1.0)
+    x = mask * signs * 0.3  # {0, +-0.3}: scaled ternary spikes
+    if kind == "almost":
+        x[0, 0] = torch.nextafter(torch.tensor(0.3), torch.tensor(0.0))  # one value 1 ulp below c
+    elif kind == "nan":
+        x[0, 0] = float("nan")
+    elif kind == "inf_only":
+        x = mask * float("inf")  # {0, inf}: one magnitude, but not a finite spike
+    elif kind == "zero":
+        x = torch.zeros(shape)
+    return x
+
+
+@pytest.mark.parametrize("rows", [4, 64])  # 4 x 1024 is a deferred copy, 64 x 1024 reduced at once
+@pytest.mark.parametrize("kind", ["spikes", "almost", "nan", "inf_only", "zero"])
+def test_spike_operand_test_is_exact_for_small_and_large_operands(kind, rows):
+    x = _spike_pattern(kind, (rows, 1024))
+    model = nn.Sequential(nn.Linear(1024, 3, bias=False))
+    with torch.no_grad(), profile(model) as prof:
+        model(x)
+    layer = prof.result().layer("0")
+    dense = rows * 1024 * 3
+    assert layer.dense_macs == dense
+    nnz = int(torch.count_nonzero(x))
+    if kind in ("spikes", "zero"):
+        assert (layer.macs, layer.acs) == (0, nnz * 3)
+    else:
+        assert (layer.macs, layer.acs) == (dense, 0)
+    assert layer.input_nnz == nnz
