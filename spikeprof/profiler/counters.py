@@ -20,7 +20,7 @@ import torch
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import rules
-from spikeprof.profiler.synaptic import finalise, fold_group
+from spikeprof.profiler.synaptic import FLOAT32_EXACT, finalise, fold_group
 
 FOLD_EVERY = 2048  # pending records (synaptic ops + neuron calls)
 FOLD_BYTES = 64 * 2**20  # pending held tensors, bytes
@@ -31,7 +31,7 @@ BATCH_ELEMENTS = 2**16
 
 def _held(pending) -> torch.Tensor:
     """The largest tensor a pending operand holds: its copy, or its reduced non-zero counts."""
-    return pending if isinstance(pending, torch.Tensor) else pending[2]
+    return pending if isinstance(pending, torch.Tensor) else pending[1]
 
 
 def _batches(items: list, numel: int) -> list[slice]:
@@ -165,13 +165,14 @@ class Counters:
         self._syn_acc.index_add_(0, layers, torch.stack([macs, acs, nnz], dim=1).to(self._syn_acc.device))
 
     def _fold_spikes(self) -> None:
-        """Count pending neuron outputs: +1s (``> 0``) and non-zeros per call, one batch per layer and shape.
+        """Count pending neuron outputs: +1s minus -1s and non-zeros per call, one batch per layer and shape.
 
-        Counting ``> 0`` and ``!= 0`` keeps graded spikes countable; ``count_nonzero`` gives exact int64.
+        ``sign`` keeps graded spikes countable; float sums of 0/+-1 values are exact (float64
+        for calls of 2^24 outputs or more).
         """
         if not self._spk_pending:
             return
-        positives, nonzeros, keys = [], [], []
+        nets, nnzs, keys = [], [], []
         device = None
         for (layer, _, dev), (tensors, step_keys, versions) in self._spk_pending.items():
             for spk, version in zip(tensors, versions, strict=True):
@@ -181,14 +182,16 @@ class Counters:
                         "profiler counted it; return a new tensor from the neuron instead"
                     )
             device = device or dev
+            wide = torch.float64 if tensors[0].numel() >= FLOAT32_EXACT else None
             for part in _batches(tensors, tensors[0].numel()):
-                batch = torch.stack([t.reshape(-1) for t in tensors[part]])  # (calls, outputs)
-                positives.append(torch.count_nonzero(batch > 0, dim=1).to(device))
-                nonzeros.append(torch.count_nonzero(batch, dim=1).to(device))
+                batch = torch.stack([t.reshape(-1) for t in tensors[part]])  # (calls, outputs), a copy
+                sign = batch.sign_()
+                nets.append(sign.sum(dim=1, dtype=wide).to(device=device, dtype=torch.float64))
+                nnzs.append(sign.abs_().sum(dim=1, dtype=wide).to(device=device, dtype=torch.float64))
             keys.extend(step_keys)
         self._spk_pending = {}
-        pos, nnz = torch.cat(positives), torch.cat(nonzeros)
-        pos_neg = torch.stack([pos, nnz - pos], dim=1)
+        nnz, net = torch.cat(nnzs), torch.cat(nets)
+        pos_neg = torch.stack([(nnz + net) / 2, (nnz - net) / 2], dim=1).round().long()
         index = torch.tensor(keys, dtype=torch.int64, device=device)
         acc = torch.zeros(len(self._step_numel), 2, dtype=torch.int64, device=device)
         if self._spk_acc is not None:

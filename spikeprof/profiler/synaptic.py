@@ -6,9 +6,9 @@ For every product the count is decided *per operand*, on device, without a host 
   binary {0, 1} and ternary {-1, 0, 1} spikes (a -1 drives an accumulate too: a
   subtraction), and spikes scaled by a constant, {0, +-c} (snnTorch's graded spikes; SDPA's
   reference path multiplies Q and K by sqrt(scale) before the product): a constant factor
-  folds into the weights, each event is still one accumulate. The test is exact integer
-  counting: with ``c = max|x|``, ``count(|x| == c) == count(x != 0)`` (or x is all zero),
-  and c finite (NaN and inf fail it). Parameters (and views of them)
+  folds into the weights, each event is still one accumulate. The test is exact:
+  ``sum(|x| - max|x| * sign(|x|)) == 0`` (every term is <= 0, and a sum of non-positive
+  floats is 0 only if every term is; NaN and inf fail it). Parameters (and views of them)
   are classified once when the profiler starts, from the whole parameter's values, so
   weights cost nothing per call. A
   tensor that merely happens to hold such values (an all-zero ReLU output, a constant
@@ -24,8 +24,9 @@ Deferred, batched evaluation. The hot path does one device op per operand to cla
 private copy ``|x|`` (so later in-place changes to ``x`` cannot affect the count), recorded
 with the op's host integers under a *group key* (op kind, shapes, dtypes, device). ``fold``
 later stacks the copies of every group (the same op site across forwards shares a key) and
-computes all the terms with a few bulk ops per group: ``count_nonzero`` reductions, exact
-int64 counts, combined with the host integers in float64 (exact to 2^53).
+computes all the terms with a few bulk ops per group, exactly: float arithmetic for the
+classification (abs, sign, sums: faster on CPU than bool comparisons) and float64 sums of
+0/1 values (integers exact to 2^53) before conversion to int64.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ from functools import lru_cache
 from math import prod
 
 import torch
+
+FLOAT32_EXACT = 2**24  # float32 sums of 0/1 values are exact below this many elements
 
 
 def is_spike_tensor(x: torch.Tensor) -> bool:
@@ -85,18 +88,27 @@ def _dtype(a: torch.Tensor | None):
 HOT_NUMEL = 2**15
 
 
+def _sum(t: torch.Tensor, dim, per_output: int) -> torch.Tensor:
+    """float64 sums of a 0/1 float tensor over ``dim``, exact: float32 accumulation (several times
+    faster) while each output sums fewer than 2^24 elements."""
+    if per_output < FLOAT32_EXACT and t.dtype == torch.float32:
+        return t.sum(dim=dim).double()
+    return t.sum(dim=dim, dtype=torch.float64)
+
+
 def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int, ...] | None, hot: bool):
     """(role, pending value, form) of one operand: the ``|x|`` copy ("copy"), or for a large operand
-    the raw reductions ``(max|x|, count(|x| == max|x|), non-zeros over dims)`` computed now
-    ("reduced"; the first two None for a spike parameter); ``dims=None``: over all."""
+    ``(bad, non-zeros summed over dims)`` computed now ("reduced"); ``dims=None``: over all."""
     role, a = operand(x, classifier)
     if a is None or not hot or a.numel() < HOT_NUMEL:
         return role, a, "copy"
-    nz = torch.count_nonzero(a, dim=dims)
+    nz = a.sign()
     if role == SPIKE_PARAM:
-        return role, (None, None, nz), "reduced"
-    c = a.amax()
-    return role, (c, torch.count_nonzero(a == c), nz), "reduced"
+        bad = torch.zeros((), dtype=torch.float64, device=a.device)
+    else:
+        bad = torch.addcmul(a, nz, a.amax(), value=-1).sum().double()
+    per_output = a.numel() if dims is None else prod(a.shape[d] for d in dims)
+    return role, (bad, _sum(nz, dims, per_output)), "reduced"
 
 
 def matmul_record(
@@ -125,12 +137,7 @@ def matmul_record(
 
 
 def _pending_dtype(p):
-    """dtype of a pending operand: of its copy, or of its reduced maximum (None: a spike parameter)."""
-    if p is None:
-        return None
-    if isinstance(p, torch.Tensor):
-        return p.dtype
-    return None if p[0] is None else p[0].dtype
+    return None if p is None else (p.dtype if isinstance(p, torch.Tensor) else p[1].dtype)
 
 
 @lru_cache(maxsize=256)
@@ -247,7 +254,7 @@ def _mask_coincidences(
     """Number of (input, weight) pairs with both non-zero that meet in some output (float64, exact)."""
     fn = torch.nn.functional
     nd = x_nz.dim() - 2
-    xm, wm = (x_nz != 0).to(torch.float64), (w_nz != 0).to(torch.float64)
+    xm, wm = x_nz.to(torch.float64), w_nz.to(torch.float64)
     if transposed:
         kernel, in_spatial = w_nz.shape[2:], x_nz.shape[2:]
         # The output_padding that makes conv_transpose reproduce the op's output size.
@@ -269,32 +276,23 @@ def _stack(tensors: list[torch.Tensor]) -> torch.Tensor:
     return tensors[0].unsqueeze(0) if len(tensors) == 1 else torch.stack(tensors)
 
 
-def _bad(c: torch.Tensor, equal: torch.Tensor, nnz: torch.Tensor) -> torch.Tensor:
-    """Per record, 0 iff a spike tensor: every non-zero ``|x|`` equals the (finite) maximum ``c``
-    (``equal`` = count of ``|x| == c``, ``nnz`` = count of non-zeros); all-zero (c = 0) passes."""
-    return (nnz - equal) * (c != 0) + torch.isinf(c)
-
-
 def _side_terms(pending: list, role: int, form: str, shape: tuple[int, ...], dims):
-    """(``bad`` (R,), non-zeros summed over ``dims`` (R, ...) int64, the ``|x|`` copies or None)."""
+    """(``bad`` (R,), non-zeros summed over ``dims`` (R, ...), ``nz`` masks or None), float64."""
     r = len(pending)
     if form == "reduced":
-        summed = _stack([p[2] for p in pending])
-        if role == SPIKE_PARAM:
-            return torch.zeros(r, dtype=torch.int64, device=summed.device), summed, None
-        nnz = summed if dims is None else summed.view(r, -1).sum(dim=1)
-        c, equal = _stack([p[0] for p in pending]), _stack([p[1] for p in pending])
-        return _bad(c, equal, nnz), summed, None
+        return _stack([p[0] for p in pending]), _stack([p[1] for p in pending]), None
     flat = _stack(pending).reshape(r, -1)
-    if dims is None:
-        summed = nnz = torch.count_nonzero(flat, dim=1)
-    else:
-        summed = torch.count_nonzero(flat.view(r, *shape), dim=tuple(d + 1 for d in dims))
-        nnz = summed.view(r, -1).sum(dim=1)
+    nz = flat.sign()
     if role == SPIKE_PARAM:
-        return torch.zeros(r, dtype=torch.int64, device=flat.device), summed, flat
-    c = flat.amax(dim=1, keepdim=True)
-    return _bad(c.view(r), torch.count_nonzero(flat == c, dim=1), nnz), summed, flat
+        bad = torch.zeros(r, dtype=torch.float64, device=flat.device)
+    else:
+        # |x| - max|x| * sign|x| is <= 0 everywhere (exactly: distinct floats differ), so its sum
+        # is 0 iff every term is 0.
+        bad = torch.addcmul(flat, nz, flat.amax(dim=1, keepdim=True), value=-1).sum(dim=1).double()
+    if dims is None:
+        return bad, _sum(nz, 1, nz.shape[1]), nz
+    summed = _sum(nz.view(r, *shape), tuple(d + 1 for d in dims), prod(shape[d] for d in dims))
+    return bad, summed, nz
 
 
 def fold_group(key: tuple, a_pending: list, b_pending: list) -> tuple[torch.Tensor, ...]:
@@ -358,7 +356,7 @@ def fold_group(key: tuple, a_pending: list, b_pending: list) -> tuple[torch.Tens
         in_nnz = a_nnz
     if rb == INPUT:
         in_nnz = b_work if ra != INPUT else in_nnz + b_work
-    return tuple(t.to(torch.float64) for t in (a_bad, b_bad, a_work, b_work, ab_work, in_nnz))
+    return a_bad, b_bad, a_work, b_work, ab_work, in_nnz
 
 
 def finalise(
