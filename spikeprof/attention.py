@@ -39,6 +39,9 @@ class Scale(nn.Module):
 class TokenBatchNorm(nn.BatchNorm1d):
     """BatchNorm1d over the feature (last) dimension of a token tensor ``[..., D]``."""
 
+    # Only reshapes around BatchNorm1d's arithmetic: the profiler may count it on entry.
+    spikeprof_leaf = "batch_norm"
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         return super().forward(x.reshape(-1, x.shape[-1])).view(x.shape)
 

@@ -383,3 +383,66 @@ def test_spike_operand_test_is_exact_for_small_and_large_operands(kind, rows):
         assert (layer.macs, layer.acs) == (dense, 0)
     if kind != "nan":  # a NaN input counts as a zero in input_nnz (sign(NaN) is 0)
         assert layer.input_nnz == nnz
+
+
+def _without_fields(layer, *names):
+    return {k: v for k, v in vars(layer).items() if k not in names}
+
+
+def _leaf_cases():
+    from spikeprof.attention import TokenBatchNorm
+
+    spikes = (torch.rand(6, 4, 9, 9, generator=torch.Generator().manual_seed(0)) < 0.3).float()
+    real = torch.randn(6, 4, 9, 9, generator=torch.Generator().manual_seed(1))
+    running = nn.BatchNorm2d(4)
+    running.running_mean.uniform_(-1, 1)
+    return [
+        ("linear-bias-real", nn.Linear(9, 5), real),
+        ("linear-nobias-spikes", nn.Linear(9, 5, bias=False), spikes),
+        ("conv-pad-stride-spikes", nn.Conv2d(4, 6, 3, stride=2, padding=1), spikes),
+        ("conv-groups-real", nn.Conv2d(4, 8, 3, groups=2, dilation=2), real),
+        ("conv1d-spikes", nn.Conv1d(4, 3, 2), spikes.flatten(2)),
+        ("layer-norm", nn.LayerNorm(9), real),
+        ("batch-norm-running-stats", running, real),
+        ("batch-norm-batch-stats", nn.BatchNorm2d(4, track_running_stats=False), real),
+        ("token-batch-norm", TokenBatchNorm(9), real),
+    ]
+
+
+@pytest.mark.parametrize("case", _leaf_cases(), ids=lambda c: c[0])
+def test_entry_time_leaf_counts_equal_the_aten_path(case, monkeypatch):
+    from spikeprof.profiler.dispatch import CountingMode
+
+    taken = []
+    enter_leaf = CountingMode.enter_leaf
+
+    def spy(self, *args):
+        taken.append(enter_leaf(self, *args))
+        return taken[-1]
+
+    monkeypatch.setattr(CountingMode, "enter_leaf", spy)
+    _, module, x = case
+    module.eval()
+    # A plain subclass with no opt-in takes the aten path (every op dispatched and counted).
+    aten_cls = type("AtenPath" + type(module).__name__, (type(module),), {"spikeprof_leaf": None})
+    twin = aten_cls.__new__(aten_cls)
+    twin.__dict__.update(module.__dict__)
+    results = []
+    for m in (module, twin):
+        model = nn.Sequential(m)
+        with torch.no_grad(), profile(model) as prof:
+            model(x)
+        results.append(prof.result().layer("0"))
+    fast, aten = results
+    assert taken == [True]  # the fast path counted the first, the twin never asked for it
+    assert _without_fields(fast, "kind") == _without_fields(aten, "kind")
+    assert fast.synaptic_ops + fast.norm_ops > 0  # something was counted
+
+
+def test_leaf_opt_in_with_an_unknown_rule_is_a_clear_error():
+    class Odd(nn.Linear):
+        spikeprof_leaf = "attention"
+
+    with pytest.raises(SpikeprofError, match="spikeprof_leaf"):
+        with profile(nn.Sequential(Odd(2, 2))):
+            pass

@@ -46,7 +46,7 @@ from spikeprof.profiler.counters import (
     SYNAPTIC_OPS,
     Counters,
 )
-from spikeprof.profiler.dispatch import LEAF_TYPES, CountingMode
+from spikeprof.profiler.dispatch import CountingMode, leaf_kind
 from spikeprof.profiler.result import LayerProfile, ProfileResult, StepProfile, UnclassifiedOp
 from spikeprof.profiler.scopes import ScopeTracker
 from spikeprof.profiler.spikes import RESET_ADDS_PER_SPIKE, find_neurons, membrane_update_cost
@@ -82,9 +82,12 @@ class Profiler:
         self._scopes.on_neuron_output = self._neuron_output
         self._scopes.on_neuron_scope = self._mode.suspend
         self._counters.outside = self._mode.outside
-        self._scopes.leaf_indices = frozenset(
-            i for i, m in enumerate(self._scopes.modules) if type(m) in LEAF_TYPES and i not in self._neurons
-        )
+        self._mode.leaf_kinds = {
+            i: kind
+            for i, m in enumerate(self._scopes.modules)
+            if i not in self._neurons and (kind := leaf_kind(m)) is not None
+        }
+        self._scopes.leaf_indices = frozenset(self._mode.leaf_kinds)
         self._scopes.on_leaf_enter = self._mode.enter_leaf
         self._scopes.on_leaf_exit = self._mode.exit_leaf
         self._scopes.attach()

@@ -7,12 +7,13 @@ just work. The op's handler is looked up once per overload in ``rules`` and cach
 Ops run outside the model's forward (the caller's own tensor code) are not counted.
 
 Leaf fast path. The Python dispatch of an aten op costs several microseconds, and a plain
-``nn.Linear``, ``nn.Conv1d/2d/3d`` or ``nn.LayerNorm`` dispatches two to six of them. For these
-exact classes (no subclass, one plain floating-point input, no autocast, not inside a
-neuron; the user's hooks run outside the counted call, see ``scopes``) the module's counts
-are taken from its input and parameters on entry, with the same record functions and the
-same numbers as the aten path (checked by the tests), and the mode stops intercepting until
-the module returns. Anything else takes the aten path.
+``nn.Linear``, ``nn.Conv1d/2d/3d``, ``nn.LayerNorm`` or ``nn.BatchNorm1d/2d/3d`` (eval)
+dispatches two to six of them. For these exact classes (or subclasses that opt in, see
+``leaf_kind``), called with one plain floating-point input, no autocast, not inside a neuron,
+the module's counts are taken from its input and parameters on entry, with the same record
+functions and the same numbers as the aten path (checked by the tests), and the mode stops
+intercepting until the module returns. Anything else takes the aten path. The user's hooks
+run outside the counted call (see ``scopes``), so their ops are still seen.
 """
 
 from __future__ import annotations
@@ -42,7 +43,31 @@ _stack_push = torch._C._push_on_torch_dispatch_stack
 
 
 _CONVS = (nn.Conv1d, nn.Conv2d, nn.Conv3d)
-LEAF_TYPES = (nn.Linear, nn.LayerNorm, *_CONVS)
+_BATCH_NORMS = (nn.BatchNorm1d, nn.BatchNorm2d, nn.BatchNorm3d)
+LEAF_KINDS = ("linear", "conv", "layer_norm", "batch_norm")
+_EXACT_LEAVES = {
+    nn.Linear: "linear",
+    nn.LayerNorm: "layer_norm",
+    **dict.fromkeys(_CONVS, "conv"),
+    **dict.fromkeys(_BATCH_NORMS, "batch_norm"),
+}
+
+
+def leaf_kind(module: nn.Module) -> str | None:
+    """Which entry-time rule counts ``module`` (None: the aten path).
+
+    Exact classes only, since a subclass may compute something else; a subclass whose forward
+    does its base class's arithmetic (reshaping around it at most) opts in with the class
+    attribute ``spikeprof_leaf = "linear" | "conv" | "layer_norm" | "batch_norm"``.
+    """
+    kind = _EXACT_LEAVES.get(type(module))
+    if kind is None:
+        kind = getattr(type(module), "spikeprof_leaf", None)
+        if kind is not None and kind not in LEAF_KINDS:
+            raise SpikeprofError(
+                f"{type(module).__name__}.spikeprof_leaf is {kind!r}; valid choices: {', '.join(LEAF_KINDS)}"
+            )
+    return kind
 _any_autocast = torch._C._is_any_autocast_enabled
 
 
@@ -74,6 +99,7 @@ class CountingMode(TorchDispatchMode):
         self.unclassified: dict[tuple[int, str], int] = {}
         self._handlers: dict[object, Handler] = {}
         self._popped = False
+        self.leaf_kinds: dict[int, str] = {}  # module index -> entry-time rule (see ``leaf_kind``)
 
     @classmethod
     def _should_skip_dynamo(cls) -> bool:
@@ -118,8 +144,8 @@ class CountingMode(TorchDispatchMode):
     # -- leaf fast path ------------------------------------------------------------------------
 
     def enter_leaf(self, index: int, module: nn.Module, args: tuple) -> bool:
-        """Count a plain Linear / Conv / LayerNorm call from its input and stop intercepting until
-        ``exit_leaf``; False (nothing counted) when the aten path must count it instead."""
+        """Count a plain Linear / Conv / LayerNorm / eval BatchNorm call from its input and stop
+        intercepting until ``exit_leaf``; False (nothing counted) when the aten path must count it."""
         if (
             self._popped
             or self.paused
@@ -134,17 +160,14 @@ class CountingMode(TorchDispatchMode):
         if not x.is_floating_point():
             return False
         _stack_pop(None)  # first: the counting's own tensor ops are not the model's
-        cls = type(module)
+        kind = self.leaf_kinds[index]
         try:
-            if cls is nn.Linear:
+            if kind == "linear":
                 counted = self._leaf_linear(index, module, x)
-            elif cls is nn.LayerNorm:
-                n = x.numel()
-                cost = rules.LAYER_NORM
-                self.counters.add_other(index, rules.NORM, cost.adds * n, cost.mults * n)
-                counted = True
-            else:
+            elif kind == "conv":
                 counted = self._leaf_conv(index, module, x)
+            else:
+                counted = self._leaf_norm(index, module, x, kind)
         except BaseException:
             _stack_push(self)
             raise
@@ -174,6 +197,19 @@ class CountingMode(TorchDispatchMode):
         c.add_synaptic(index, matmul_record(a, w.t().unsqueeze(0), self.classifier))
         if bias is not None:
             c.add_other(index, rules.ELEMENTWISE, m * n, 0)
+        return True
+
+    def _leaf_norm(self, index: int, module: nn.Module, x: torch.Tensor, kind: str) -> bool:
+        if kind == "layer_norm":
+            cost = rules.LAYER_NORM
+        else:
+            if module.training:  # also updates num_batches_tracked: left to the aten path
+                return False
+            # In eval, batch norm without running statistics normalises with the batch's own.
+            batch_stats = module.running_mean is None and module.running_var is None
+            cost = rules.BATCH_NORM_TRAIN if batch_stats else rules.BATCH_NORM_EVAL
+        n = x.numel()
+        self.counters.add_other(index, rules.NORM, cost.adds * n, cost.mults * n)
         return True
 
     def _leaf_conv(self, index: int, module: nn.Module, x: torch.Tensor) -> bool:
