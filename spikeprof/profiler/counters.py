@@ -184,7 +184,7 @@ class Counters:
             device = device or dev
             wide = torch.float64 if tensors[0].numel() >= FLOAT32_EXACT else None
             for part in _batches(tensors, tensors[0].numel()):
-                batch = torch.stack([t.reshape(-1) for t in tensors[part]])  # (calls, outputs), a copy
+                batch = torch.stack(tensors[part]).view(-1, tensors[0].numel())  # (calls, outputs), a copy
                 sign = batch.sign_()
                 nets.append(sign.sum(dim=1, dtype=wide).to(device=device, dtype=torch.float64))
                 nnzs.append(sign.abs_().sum(dim=1, dtype=wide).to(device=device, dtype=torch.float64))
