@@ -175,7 +175,11 @@ def load(path: str | os.PathLike, map_location: Any = "cpu") -> tuple[nn.Module,
     except SpikeprofError as exc:
         raise SpikeprofError(f"{path}: {exc}") from None
     _check_tensors(path, model, payload["state_dict"])
-    model.load_state_dict(payload["state_dict"])
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except RuntimeError as exc:  # values the network cannot represent (see the modules' loaders)
+        detail = " ".join(str(exc).split("\n\t")[1:]) or str(exc)
+        raise SpikeprofError(f"{path}: {detail.strip()}") from None
     device = map_location if isinstance(map_location, (str, torch.device)) else None
     if device is not None:
         model.to(device)

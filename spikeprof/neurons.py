@@ -144,6 +144,23 @@ class BinaryLeaky(snn.Leaky):
         self._last_spk = None
         return self.mem
 
+    def _load_from_state_dict(
+        self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs
+    ):
+        # The hot path reads plain floats: refresh them from the loaded buffers, so a threshold or
+        # beta stored in a checkpoint is the one that is used.
+        super()._load_from_state_dict(
+            state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs
+        )
+        graded, reset = float(self.graded_spikes_factor), int(self.reset_mechanism_val)
+        if graded != 1.0 or reset != 0:
+            error_msgs.append(
+                f"{prefix.rstrip('.') or '(root)'}: BinaryLeaky supports unit spikes and reset by subtraction only "
+                f"(got graded_spikes_factor {graded}, reset_mechanism_val {reset})"
+            )
+        self._beta = float(min(max(float(self.beta), 0.0), 1.0))
+        self._threshold = float(self.threshold)
+
     def forward(self, input_: torch.Tensor, mem: torch.Tensor | None = None):  # type: ignore[override]
         """One time step: returns ``(spk, mem)``, both shaped like ``input_``."""
         if mem is not None:

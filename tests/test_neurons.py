@@ -215,3 +215,21 @@ def test_seed_encoders_finds_nested_encoders():
 
 def test_default_beta_is_from_tau_m_2():
     assert DEFAULT_BETA == pytest.approx(math.exp(-0.5))
+
+
+def test_binary_leaky_uses_the_threshold_and_beta_it_loads():
+    source = BinaryLeaky(beta=0.5, threshold=0.5)
+    neuron = BinaryLeaky(beta=0.9, threshold=1.0)
+    neuron.load_state_dict(source.state_dict())
+    current = torch.full((1, 3), 0.6)
+    spk, mem = neuron(current)
+    assert spk.tolist() == [[1.0, 1.0, 1.0]]  # 0.6 >= 0.5: fires with the loaded threshold
+    spk, mem = neuron(current)  # 0.5 * 0.6 + 0.6 - 0.5 (reset) = 0.4 with the loaded beta
+    torch.testing.assert_close(mem, torch.full((1, 3), 0.4))
+
+
+def test_binary_leaky_refuses_state_it_cannot_represent():
+    state = BinaryLeaky().state_dict()
+    state["graded_spikes_factor"] = torch.tensor(2.0)
+    with pytest.raises(RuntimeError, match="unit spikes and reset by subtraction only"):
+        BinaryLeaky().load_state_dict(state)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -29,6 +30,18 @@ def checkpoints(tmp_path_factory):
             folder / f"{variant}.pt", model, scenario="highway", preset="cpu", meta={"steps": 0, "seed": 0}
         )
     return paths
+
+
+def with_thresholds(source, target, threshold: float):
+    """Copy of checkpoint ``source`` with every stored neuron threshold set to ``threshold``."""
+    payload = torch.load(source, weights_only=True)
+    keys = [k for k in payload["state_dict"] if k.endswith(".threshold")]
+    assert keys
+    for key in keys:
+        payload["state_dict"][key] = torch.tensor(threshold)
+    target.parent.mkdir(exist_ok=True)
+    torch.save(payload, target)
+    return target
 
 
 def read_rows(path) -> list[dict]:
@@ -97,14 +110,8 @@ def test_check_passes_on_its_baseline_and_fails_when_a_threshold_changes(tmp_pat
     assert passed.exit_code == 0, passed.output
     assert passed.stdout.startswith("OK: 1 models")
 
-    # Same weights, neuron threshold 1.0 -> 0.8, saved under the same model name.
-    model, info = checkpoint.load(checkpoints["ssa"])
-    changed = nets.build_from_config(info["variant"], {**info["config"], "threshold": 0.8})
-    changed.load_state_dict(model.state_dict())
-    (tmp_path / "changed").mkdir()
-    moved_path = checkpoint.save(
-        tmp_path / "changed" / "ssa.pt", changed, scenario="highway", preset="cpu", meta=info["meta"]
-    )
+    # Same weights, every binary neuron's threshold 1.0 -> 0.8 in the checkpoint, same model name.
+    moved_path = with_thresholds(checkpoints["ssa"], tmp_path / "changed" / "ssa.pt", 0.8)
     moved = runner.invoke(app, ["check", str(moved_path), "--baseline", str(baseline)])
     assert moved.exit_code == 1, moved.output
     lines = moved.stdout.splitlines()
@@ -186,3 +193,16 @@ def test_profile_refuses_missing_checkpoint_and_missing_out_parent(tmp_path, che
     assert missing.exit_code == 2 and "checkpoint not found" in missing.stderr
     no_parent = runner.invoke(app, ["profile", str(checkpoints["ann"]), "--out", str(tmp_path / "a" / "b")])
     assert no_parent.exit_code == 2 and "parent does not exist" in no_parent.stderr
+
+
+def test_shipped_gate_passes_on_a_shipped_model_and_fails_when_its_threshold_changes(tmp_path):
+    # The CI gate itself: the shipped baseline against the shipped checkpoint, then the same
+    # checkpoint with its neurons' thresholds changed in the file (same name, same weights).
+    repo = Path(__file__).resolve().parents[1]
+    shipped, baseline = repo / "models" / "ssa-highway.pt", repo / "reports" / "baseline.json"
+    passed = runner.invoke(app, ["check", str(shipped), "--baseline", str(baseline)])
+    assert passed.exit_code == 0, passed.output
+    changed = with_thresholds(shipped, tmp_path / "models" / "ssa-highway.pt", 0.9)
+    moved = runner.invoke(app, ["check", str(changed), "--baseline", str(baseline)])
+    assert moved.exit_code == 1, moved.output
+    assert any(line.split()[:1] == ["ssa-highway"] for line in moved.stdout.splitlines()[3:])
