@@ -122,6 +122,8 @@ class BinaryLeaky(snn.Leaky):
     """
 
     spike_kind = "binary"
+    # Takes ``num_steps=T`` and runs T time steps in one call (the profiler counts each step).
+    spikeprof_multistep = True
 
     def __init__(
         self,
@@ -155,18 +157,30 @@ class BinaryLeaky(snn.Leaky):
         graded, reset = float(self.graded_spikes_factor), int(self.reset_mechanism_val)
         if graded != 1.0 or reset != 0:
             error_msgs.append(
-                f"{prefix.rstrip('.') or '(root)'}: BinaryLeaky supports unit spikes and reset by subtraction only "
-                f"(got graded_spikes_factor {graded}, reset_mechanism_val {reset})"
+                f"{prefix.rstrip('.') or '(root)'}: BinaryLeaky supports unit spikes and reset by "
+                f"subtraction only (got graded_spikes_factor {graded}, reset_mechanism_val {reset})"
             )
         self._beta = float(min(max(float(self.beta), 0.0), 1.0))
         self._threshold = float(self.threshold)
 
-    def forward(self, input_: torch.Tensor, mem: torch.Tensor | None = None):  # type: ignore[override]
-        """One time step: returns ``(spk, mem)``, both shaped like ``input_``."""
+    def forward(  # type: ignore[override]
+        self, input_: torch.Tensor, mem: torch.Tensor | None = None, *, num_steps: int | None = None
+    ):
+        """One time step: returns ``(spk, mem)``, both shaped like ``input_``.
+
+        With ``num_steps=T``, ``input_`` is a time-batched current ``[T*B, ...]`` (see
+        ``step_over_time``): the T steps run in order and ``spk`` is ``[T*B, ...]``, ``mem`` the
+        last step's membrane.
+        """
         if mem is not None:
             # An explicit membrane: recompute its reset as snnTorch does.
             self.mem = mem
             self._last_spk = (mem > self._threshold).to(mem.dtype)
+        if num_steps is not None:
+            return torch.cat([self._step(step)[0] for step in time_steps(input_, num_steps)]), self.mem
+        return self._step(input_)
+
+    def _step(self, input_: torch.Tensor):
         if self.mem.shape != input_.shape or self._last_spk is None:
             new_mem = input_  # beta * 0 + I - 0, bit for bit
         else:
@@ -198,6 +212,7 @@ class TernaryLeaky(nn.Module):
     """
 
     spike_kind = "ternary"
+    spikeprof_multistep = True
 
     def __init__(
         self,
@@ -225,13 +240,19 @@ class TernaryLeaky(nn.Module):
         self._last_spk = None
         return self.mem
 
-    def forward(self, input_: torch.Tensor, mem: torch.Tensor | None = None):
-        """One time step: returns ``(spk, mem)``, both shaped like ``input_``."""
+    def forward(self, input_: torch.Tensor, mem: torch.Tensor | None = None, *, num_steps: int | None = None):
+        """One time step: returns ``(spk, mem)``, both shaped like ``input_``; ``num_steps`` as
+        ``BinaryLeaky.forward``."""
         if mem is not None:
             self.mem = mem
             self._last_spk = (mem >= self.threshold_pos).to(mem.dtype) - (mem <= self.threshold_neg).to(
                 mem.dtype
             )
+        if num_steps is not None:
+            return torch.cat([self._step(step)[0] for step in time_steps(input_, num_steps)]), self.mem
+        return self._step(input_)
+
+    def _step(self, input_: torch.Tensor):
         if self.mem.shape != input_.shape or self._last_spk is None:
             new_mem = input_
         else:
@@ -273,14 +294,22 @@ def reset_neurons(model: nn.Module) -> int:
     return count
 
 
+def time_steps(current: torch.Tensor, num_steps: int) -> tuple[torch.Tensor, ...]:
+    """The T step blocks ``[B, ...]`` of a time-batched ``[T*B, ...]`` tensor, in time order."""
+    steps, rest = divmod(current.shape[0], num_steps)
+    if rest or num_steps < 1:
+        raise ValueError(f"first dimension {current.shape[0]} is not a multiple of num_steps {num_steps}")
+    return current.split(steps)
+
+
 def step_over_time(neuron: nn.Module, current: torch.Tensor, num_steps: int) -> torch.Tensor:
     """Run a per-step neuron over a time-batched current ``[T*B, ...]``; return spikes ``[T*B, ...]``.
 
-    The first dimension holds the T steps in time order, each a block of B samples; the neuron
-    is called exactly ``num_steps`` times, step 0 first.
+    The first dimension holds the T steps in time order, each a block of B samples. A neuron
+    whose class sets ``spikeprof_multistep`` runs them in one call (``num_steps=T``); any other
+    (``snn.Leaky``, say) is called exactly ``num_steps`` times, step 0 first.
     """
-    steps, rest = divmod(current.shape[0], num_steps)
-    if rest:
-        raise ValueError(f"first dimension {current.shape[0]} is not a multiple of num_steps {num_steps}")
+    if getattr(type(neuron), "spikeprof_multistep", False):
+        return neuron(current, num_steps=num_steps)[0]
     # One split and one cat: the fewest dispatched ops per call (cheaper to profile too).
-    return torch.cat([neuron(step)[0] for step in current.split(steps)])
+    return torch.cat([neuron(step)[0] for step in time_steps(current, num_steps)])

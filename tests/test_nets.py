@@ -156,21 +156,21 @@ def test_time_batched_forward_equals_step_by_step_reference(variant, overrides):
 
 
 @pytest.mark.parametrize("variant", SPIKING_VARIANTS)
-def test_spiking_nets_call_each_neuron_T_times_and_emit_only_valid_spikes(variant):
+def test_spiking_nets_run_each_neuron_for_T_steps_and_emit_only_valid_spikes(variant):
     torch.manual_seed(2)
     space = obs_space("cpu")
     model = build(variant, space)
-    calls: Counter[str] = Counter()
+    calls: Counter[str] = Counter()  # time steps run, per neuron (a multi-step call runs num_steps)
     values: dict[str, set[float]] = {}
     names = {module: name for name, module in model.named_modules()}
 
-    def record(module, args, out):
-        calls[names[module]] += 1
+    def record(module, args, kwargs, out):
+        calls[names[module]] += kwargs.get("num_steps", 1)
         values.setdefault(names[module], set()).update(out[0].unique().tolist())
 
     neurons = list(spiking_neurons(model))
     for neuron in neurons:
-        neuron.register_forward_hook(record)
+        neuron.register_forward_hook(record, with_kwargs=True)
     model(random_obs(model, space, batch=2))
     assert set(calls.values()) == {model.num_steps} and len(calls) == len(neurons)
     kinds = {names[n]: n.spike_kind for n in neurons}

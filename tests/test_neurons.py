@@ -161,8 +161,8 @@ def test_reset_neurons_reaches_nested_neurons_only_of_that_model():
         assert neuron.mem.numel() == 3 and not torch.equal(neuron.mem, x)
 
 
-def test_step_over_time_calls_neuron_once_per_step_in_order():
-    neuron = BinaryLeaky(beta=1.0, threshold=100.0)
+def test_step_over_time_calls_a_per_step_neuron_once_per_step_in_order():
+    neuron = snn.Leaky(beta=1.0, threshold=100.0)
     seen = []
     neuron.register_forward_hook(lambda mod, args, out: seen.append(args[0].clone()))
     T, B = 4, 3
@@ -171,6 +171,24 @@ def test_step_over_time_calls_neuron_once_per_step_in_order():
     assert len(seen) == T
     for t in range(T):
         assert torch.equal(seen[t], current[t * B : (t + 1) * B])
+
+
+@pytest.mark.parametrize(
+    "make",
+    [lambda: BinaryLeaky(beta=0.7, threshold=0.5), lambda: TernaryLeaky(beta=0.7)],
+    ids=["binary", "ternary"],
+)
+def test_multi_step_call_equals_one_call_per_step(make):
+    T, B = 5, 3
+    current = torch.randn(T * B, 4, generator=torch.Generator().manual_seed(0)) * 2
+    stepwise, multistep = make(), make()
+    expected = torch.cat([stepwise(step)[0] for step in current.split(B)])
+    spikes, mem = multistep(current, num_steps=T)
+    assert torch.equal(spikes, expected) and expected.abs().sum() > 0
+    assert torch.equal(mem, stepwise.mem)
+    assert torch.equal(step_over_time(make(), current, T), expected)
+    with pytest.raises(ValueError, match="not a multiple of num_steps"):
+        make()(current, num_steps=4)
 
 
 def test_rate_encoder_is_reproducible_from_a_seed_and_has_the_right_rate():

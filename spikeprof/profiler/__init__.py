@@ -68,6 +68,7 @@ class Profiler:
         self.strict = strict
         self._neurons = find_neurons(model)
         self._neuron_cost = {i: membrane_update_cost(kind, 1) for i, kind in self._neurons.items()}
+        self._neuron_steps = dict.fromkeys(self._neurons, 0)  # time steps run, per neuron
         self._scopes = ScopeTracker(model, self._neurons, self.sequence)
         self._counters = Counters(len(self._scopes.names))
         self._mode: CountingMode | None = None
@@ -112,15 +113,27 @@ class Profiler:
         """With ``sequence="manual"``: the next call of every neuron is time step 0."""
         self._scopes.new_sequence()
 
-    def _neuron_output(self, index: int, output) -> None:
-        """A spiking neuron returned ``output``: record its spikes and membrane-update cost."""
+    def _neuron_output(self, index: int, output, num_steps: int | None = None) -> None:
+        """A spiking neuron returned ``output`` (``num_steps`` steps stacked along dim 0, or one):
+        record its spikes per time step and its membrane-update cost."""
         spk = output[0] if isinstance(output, (tuple, list)) else output
+        name = self._scopes.names[index]
         if not isinstance(spk, torch.Tensor):
-            name = self._scopes.names[index]
             raise SpikeprofError(f"spiking neuron {name!r} returned {type(spk).__name__}, expected spikes")
-        t = self._scopes.next_step(index)
+        spk = spk.detach()
+        if num_steps is None:
+            steps: tuple[torch.Tensor, ...] = (spk,)
+        elif type(num_steps) is not int or num_steps < 1 or spk.dim() == 0 or spk.shape[0] % num_steps:
+            raise SpikeprofError(
+                f"spiking neuron {name!r} was called with num_steps={num_steps!r} but returned spikes "
+                f"of shape {tuple(spk.shape)}; the first dimension must hold the steps"
+            )
+        else:
+            steps = spk.split(spk.shape[0] // num_steps)
         counters = self._counters
-        counters.add_spikes(index, t, spk.detach())  # counted in bulk at the next fold
+        for step in steps:  # counted in bulk at the next fold
+            counters.add_spikes(index, self._scopes.next_step(index), step)
+        self._neuron_steps[index] += len(steps)
         adds, mults = self._neuron_cost[index]  # per neuron; the cost is linear in neurons
         n = spk.numel()
         counters.add_other(index, rules.NEURON, adds * n, mults * n)
@@ -150,6 +163,7 @@ class Profiler:
                     kind=type(self._scopes.modules[index]).__name__,
                     spike_kind=self._neurons.get(index),
                     calls=self._scopes.calls[index],
+                    neuron_steps=self._neuron_steps.get(index, 0),
                     dense_macs=row[DENSE_MACS],
                     macs=macs,
                     acs=acs,

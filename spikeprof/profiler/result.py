@@ -64,6 +64,7 @@ class LayerProfile(_SpikeRates):
     kind: str  # the module's class name
     spike_kind: str | None  # "binary" / "ternary" for spiking neurons, else None
     calls: int
+    neuron_steps: int  # time steps a neuron ran (calls, or T per multi-step call); 0 for other layers
     dense_macs: int = 0
     macs: int = 0
     acs: int = 0
@@ -92,8 +93,8 @@ class LayerProfile(_SpikeRates):
 
     @property
     def neurons(self) -> float:
-        """Outputs per call (layer size x batch); NaN for non-neuron layers."""
-        return _ratio(self.neuron_outputs, self.calls) if self.is_neuron else math.nan
+        """Outputs per time step (layer size x batch); NaN for non-neuron layers."""
+        return _ratio(self.neuron_outputs, self.neuron_steps) if self.is_neuron else math.nan
 
 
     @property

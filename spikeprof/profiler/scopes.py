@@ -10,13 +10,15 @@ its fast path: one Python call per module call instead of two hooks and the hook
 The user's own hooks still run, outside the wrapper: ops run by a hook count for the calling
 (parent) module.
 
-Time steps. A spiking neuron's time index ``t`` is the number of times that neuron module has
-been called since the current *sequence* started. With ``sequence="forward"`` (default) a
-sequence is one call of the root model: right for nets that loop over T inside ``forward``
-and call each per-step neuron T times in time order (spikeprof's nets, most snnTorch
-tutorials' ``Net.forward``). With ``sequence="manual"`` the caller marks sequence starts with
-``Profiler.new_sequence()``: right for a user loop ``for t in range(T): spk, mem = net(x[t])``
-that calls the root once per step.
+Time steps. A spiking neuron's time index ``t`` is the number of time steps that neuron module
+has run since the current *sequence* started: one per call, or ``T`` for a call
+``neuron(current, num_steps=T)`` of a neuron class that sets ``spikeprof_multistep = True``
+(spikeprof's neurons; the output's first dimension then holds the T steps in time order).
+With ``sequence="forward"`` (default) a sequence is one call of the root model: right for nets
+that loop over T inside ``forward`` and run each neuron's T steps in time order (spikeprof's
+nets, most snnTorch tutorials' ``Net.forward``). With ``sequence="manual"`` the caller marks
+sequence starts with ``Profiler.new_sequence()``: right for a user loop
+``for t in range(T): spk, mem = net(x[t])`` that calls the root once per step.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ class ScopeTracker:
         # it stops being one: lets the profiler stop intercepting a neuron's own (uncounted) ops.
         self.on_neuron_scope = None
         self.on_root_exit = None  # called when a call of the root module returns
-        self.on_neuron_output = None  # called as (index, output) when a spiking neuron returns
+        self.on_neuron_output = None  # called as (index, output, num_steps or None) when a neuron returns
         # Leaf fast path (see ``dispatch``): modules whose calls may be counted from their input.
         self.leaf_indices: frozenset[int] = frozenset()
         self.on_leaf_enter = None  # called as (index, module, args) -> bool (True: counted)
@@ -84,6 +86,7 @@ class ScopeTracker:
         is_neuron = index in self.neuron_kinds
         is_root = index == 0
         is_leaf = index in self.leaf_indices
+        multistep = is_neuron and getattr(type(module), "spikeprof_multistep", False)
         neurons = self.neuron_kinds
         stack = self.stack
 
@@ -107,7 +110,8 @@ class ScopeTracker:
                 if counted:
                     self.on_leaf_exit()
                 if is_neuron and output is not None and self.on_neuron_output is not None:
-                    self.on_neuron_output(index, output)  # still suspended: its ops are not counted
+                    # Still suspended: its ops are not counted. A multi-step call ran num_steps steps.
+                    self.on_neuron_output(index, output, kwargs.get("num_steps") if multistep else None)
                 if stack and stack[-1] == index:
                     stack.pop()
                     if is_root and not stack and self.on_root_exit is not None:
