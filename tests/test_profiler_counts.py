@@ -391,6 +391,7 @@ def _without_fields(layer, *names):
 
 def _leaf_cases():
     from spikeprof.attention import TokenBatchNorm
+    from spikeprof.encoding import BernoulliRateEncoder
 
     spikes = (torch.rand(6, 4, 9, 9, generator=torch.Generator().manual_seed(0)) < 0.3).float()
     real = torch.randn(6, 4, 9, 9, generator=torch.Generator().manual_seed(1))
@@ -406,6 +407,8 @@ def _leaf_cases():
         ("batch-norm-running-stats", running, real),
         ("batch-norm-batch-stats", nn.BatchNorm2d(4, track_running_stats=False), real),
         ("token-batch-norm", TokenBatchNorm(9), real),
+        ("rate-encoder-uint8", BernoulliRateEncoder(5), (real.abs() * 60).clamp(max=255).to(torch.uint8)),
+        ("rate-encoder-float", BernoulliRateEncoder(3), torch.rand(2, 3, 4)),
     ]
 
 
@@ -436,7 +439,7 @@ def test_entry_time_leaf_counts_equal_the_aten_path(case, monkeypatch):
     fast, aten = results
     assert taken == [True]  # the fast path counted the first, the twin never asked for it
     assert _without_fields(fast, "kind") == _without_fields(aten, "kind")
-    assert fast.synaptic_ops + fast.norm_ops > 0  # something was counted
+    assert fast.synaptic_ops + fast.other_ops > 0  # something was counted
 
 
 def test_leaf_opt_in_with_an_unknown_rule_is_a_clear_error():
@@ -446,3 +449,24 @@ def test_leaf_opt_in_with_an_unknown_rule_is_a_clear_error():
     with pytest.raises(SpikeprofError, match="spikeprof_leaf"):
         with profile(nn.Sequential(Odd(2, 2))):
             pass
+
+
+def test_custom_leaf_needs_a_counts_method_and_no_children():
+    class NoMethod(nn.Module):
+        spikeprof_leaf = "custom"
+
+        def forward(self, x):
+            return x * 2
+
+    class WithChild(NoMethod):
+        def __init__(self):
+            super().__init__()
+            self.fc = nn.Linear(2, 2)
+
+        def spikeprof_counts(self, x):
+            return {"scale": (0, x.numel())}
+
+    for module in (NoMethod(), WithChild()):
+        with pytest.raises(SpikeprofError, match="spikeprof_counts method and no child modules"):
+            with profile(nn.Sequential(module)):
+                pass

@@ -44,7 +44,7 @@ _stack_push = torch._C._push_on_torch_dispatch_stack
 
 _CONVS = (nn.Conv1d, nn.Conv2d, nn.Conv3d)
 _BATCH_NORMS = (nn.BatchNorm1d, nn.BatchNorm2d, nn.BatchNorm3d)
-LEAF_KINDS = ("linear", "conv", "layer_norm", "batch_norm")
+LEAF_KINDS = ("linear", "conv", "layer_norm", "batch_norm", "custom")
 _EXACT_LEAVES = {
     nn.Linear: "linear",
     nn.LayerNorm: "layer_norm",
@@ -59,6 +59,9 @@ def leaf_kind(module: nn.Module) -> str | None:
     Exact classes only, since a subclass may compute something else; a subclass whose forward
     does its base class's arithmetic (reshaping around it at most) opts in with the class
     attribute ``spikeprof_leaf = "linear" | "conv" | "layer_norm" | "batch_norm"``.
+    ``"custom"``: a module without children whose forward does no products declares its own
+    other arithmetic per call, ``spikeprof_counts(self, x) -> {column: (adds, mults)}``
+    (columns as ``rules.OTHER_COLUMNS``); it must equal what the aten rules count (test it).
     """
     kind = _EXACT_LEAVES.get(type(module))
     if kind is None:
@@ -66,6 +69,12 @@ def leaf_kind(module: nn.Module) -> str | None:
         if kind is not None and kind not in LEAF_KINDS:
             raise SpikeprofError(
                 f"{type(module).__name__}.spikeprof_leaf is {kind!r}; valid choices: {', '.join(LEAF_KINDS)}"
+            )
+        has_children = next(module.children(), None) is not None
+        if kind == "custom" and (has_children or not hasattr(module, "spikeprof_counts")):
+            raise SpikeprofError(
+                f"{type(module).__name__}.spikeprof_leaf is 'custom': it needs a spikeprof_counts method "
+                "and no child modules"
             )
     return kind
 _any_autocast = torch._C._is_any_autocast_enabled
@@ -157,12 +166,14 @@ class CountingMode(TorchDispatchMode):
         ):
             return False
         x = args[0]
-        if not x.is_floating_point():
+        kind = self.leaf_kinds[index]
+        if kind != "custom" and not x.is_floating_point():
             return False
         _stack_pop(None)  # first: the counting's own tensor ops are not the model's
-        kind = self.leaf_kinds[index]
         try:
-            if kind == "linear":
+            if kind == "custom":
+                counted = self._leaf_custom(index, module, x)
+            elif kind == "linear":
                 counted = self._leaf_linear(index, module, x)
             elif kind == "conv":
                 counted = self._leaf_conv(index, module, x)
@@ -197,6 +208,19 @@ class CountingMode(TorchDispatchMode):
         c.add_synaptic(index, matmul_record(a, w.t().unsqueeze(0), self.classifier))
         if bias is not None:
             c.add_other(index, rules.ELEMENTWISE, m * n, 0)
+        return True
+
+    def _leaf_custom(self, index: int, module: nn.Module, x: torch.Tensor) -> bool:
+        counts = module.spikeprof_counts(x)
+        if counts is None:
+            return False
+        for column, (adds, mults) in counts.items():
+            if column not in rules.OTHER_COLUMNS:
+                raise SpikeprofError(
+                    f"{type(module).__name__}.spikeprof_counts returned column {column!r}; valid: "
+                    f"{', '.join(rules.OTHER_COLUMNS)}"
+                )
+            self.counters.add_other(index, column, int(adds), int(mults))
         return True
 
     def _leaf_norm(self, index: int, module: nn.Module, x: torch.Tensor, kind: str) -> bool:
