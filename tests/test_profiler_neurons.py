@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from spikeprof.errors import SpikeprofError
-from spikeprof.neurons import TernaryLeaky, reset_neurons
+from spikeprof.neurons import BinaryLeaky, TernaryLeaky, reset_neurons
 from spikeprof.profiler import profile
 
 
@@ -116,3 +116,47 @@ def test_neuron_counts_survive_many_calls_across_folds():
         (1500, 1500, 6000),
         (1500, 0, 6000),
     ]
+
+
+class TimeLoop(nn.Module):
+    """One BinaryLeaky over T steps of a time-batched current: per-step calls or one multi-step call."""
+
+    def __init__(self, multistep: bool, num_steps: int = 4):
+        super().__init__()
+        self.multistep, self.num_steps = multistep, num_steps
+        self.fc = nn.Linear(3, 6)
+        self.lif = BinaryLeaky(beta=0.8, threshold=0.6)
+
+    def forward(self, x):
+        current = self.fc(x.repeat(self.num_steps, 1))
+        if self.multistep:
+            return self.lif(current, num_steps=self.num_steps)[0]
+        return torch.cat([self.lif(step)[0] for step in current.split(x.shape[0])])
+
+
+def test_multi_step_neuron_call_profiles_like_one_call_per_step():
+    torch.manual_seed(0)
+    per_step, multistep = TimeLoop(False), TimeLoop(True)
+    multistep.load_state_dict(per_step.state_dict())
+    x = torch.randn(5, 3) * 2
+    layers = []
+    for model in (per_step, multistep):
+        with torch.no_grad(), profile(model) as prof:
+            model(x)
+            model(x)
+        layers.append(prof.result().layer("lif"))
+    a, b = layers
+    assert (a.calls, b.calls) == (8, 2) and a.neuron_steps == b.neuron_steps == 8
+    assert [vars(s) for s in a.steps] == [vars(s) for s in b.steps] and len(a.steps) == 4
+    assert a.neurons == b.neurons == 5 * 6 and 0 < a.density < 1
+    assert (a.spikes_pos, a.neuron_ops) == (b.spikes_pos, b.neuron_ops)
+
+
+def test_multi_step_neuron_returning_the_wrong_shape_is_a_clear_error():
+    class Broken(BinaryLeaky):
+        def forward(self, input_, mem=None, *, num_steps=None):
+            return torch.zeros(3, 2), None  # 3 rows cannot hold 2 steps of the same size
+
+    model = nn.Sequential(Broken())
+    with torch.no_grad(), profile(model), pytest.raises(SpikeprofError, match="num_steps=2"):
+        model[0](torch.zeros(4, 2), num_steps=2)

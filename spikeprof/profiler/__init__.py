@@ -121,19 +121,18 @@ class Profiler:
         if not isinstance(spk, torch.Tensor):
             raise SpikeprofError(f"spiking neuron {name!r} returned {type(spk).__name__}, expected spikes")
         spk = spk.detach()
-        if num_steps is None:
-            steps: tuple[torch.Tensor, ...] = (spk,)
-        elif type(num_steps) is not int or num_steps < 1 or spk.dim() == 0 or spk.shape[0] % num_steps:
+        if num_steps is not None and (
+            type(num_steps) is not int or num_steps < 1 or spk.dim() == 0 or spk.shape[0] % num_steps
+        ):
             raise SpikeprofError(
                 f"spiking neuron {name!r} was called with num_steps={num_steps!r} but returned spikes "
                 f"of shape {tuple(spk.shape)}; the first dimension must hold the steps"
             )
-        else:
-            steps = spk.split(spk.shape[0] // num_steps)
         counters = self._counters
-        for step in steps:  # counted in bulk at the next fold
-            counters.add_spikes(index, self._scopes.next_step(index), step)
-        self._neuron_steps[index] += len(steps)
+        steps = 1 if num_steps is None else num_steps
+        # Counted in bulk at the next fold.
+        counters.add_spikes(index, self._scopes.next_step(index, steps), spk, steps)
+        self._neuron_steps[index] += steps
         adds, mults = self._neuron_cost[index]  # per neuron; the cost is linear in neurons
         n = spk.numel()
         counters.add_other(index, rules.NEURON, adds * n, mults * n)

@@ -108,22 +108,26 @@ class Counters:
         if self._pending >= FOLD_EVERY or self._pending_bytes >= FOLD_BYTES:
             self.fold()
 
-    def add_spikes(self, layer: int, t: int, spikes: torch.Tensor) -> None:
-        """One neuron call at time step ``t`` emitted ``spikes`` (counted at the next fold)."""
+    def add_spikes(self, layer: int, t: int, spikes: torch.Tensor, steps: int = 1) -> None:
+        """A neuron call emitted ``spikes`` for time steps ``t .. t + steps - 1``, stacked along dim 0
+        in equal blocks (counted at the next fold)."""
         numel = spikes.numel()
-        step = (layer, t)
-        key = self._step_key.get(step)
-        if key is None:
-            key = self._step_key[step] = len(self._step_numel)
-            self._step_numel.append(0)
-        self._step_numel[key] += numel
+        per_step = numel // steps
+        keys = []
+        for step in range(t, t + steps):
+            key = self._step_key.get((layer, step))
+            if key is None:
+                key = self._step_key[(layer, step)] = len(self._step_numel)
+                self._step_numel.append(0)
+            self._step_numel[key] += per_step
+            keys.append(key)
         self.host[layer][NEURON_OUTPUTS] += numel
-        group_key = (layer, spikes.shape, spikes.device)
+        group_key = (layer, spikes.shape, steps, spikes.device)
         group = self._spk_pending.get(group_key)
         if group is None:
             group = self._spk_pending[group_key] = ([], [], [])
         group[0].append(spikes)
-        group[1].append(key)
+        group[1].extend(keys)
         group[2].append(spikes._version)
         self._pending += 1
         self._pending_bytes += numel * spikes.element_size()
@@ -174,7 +178,7 @@ class Counters:
             return
         nets, nnzs, keys = [], [], []
         device = None
-        for (layer, _, dev), (tensors, step_keys, versions) in self._spk_pending.items():
+        for (layer, _, steps, dev), (tensors, step_keys, versions) in self._spk_pending.items():
             for spk, version in zip(tensors, versions, strict=True):
                 if spk._version != version:
                     raise SpikeprofError(
@@ -182,9 +186,10 @@ class Counters:
                         "profiler counted it; return a new tensor from the neuron instead"
                     )
             device = device or dev
-            wide = torch.float64 if tensors[0].numel() >= FLOAT32_EXACT else None
+            per_step = tensors[0].numel() // steps
+            wide = torch.float64 if per_step >= FLOAT32_EXACT else None
             for part in _batches(tensors, tensors[0].numel()):
-                batch = torch.stack(tensors[part]).view(-1, tensors[0].numel())  # (calls, outputs), a copy
+                batch = torch.stack(tensors[part]).view(-1, per_step)  # (calls x steps, outputs), a copy
                 sign = batch.sign_()
                 nets.append(sign.sum(dim=1, dtype=wide).to(device=device, dtype=torch.float64))
                 nnzs.append(sign.abs_().sum(dim=1, dtype=wide).to(device=device, dtype=torch.float64))

@@ -76,10 +76,10 @@ class ScopeTracker:
         """Start a new sequence: every neuron's next call is time step 0."""
         self._steps = [0] * len(self.names)
 
-    def next_step(self, index: int) -> int:
-        """Time index of this call of neuron ``index`` (and advance its counter)."""
+    def next_step(self, index: int, steps: int = 1) -> int:
+        """Time index of this call of neuron ``index`` (its first step; advance by ``steps``)."""
         t = self._steps[index]
-        self._steps[index] = t + 1
+        self._steps[index] = t + steps
         return t
 
     def _wrap(self, index: int, module: nn.Module, forward):
