@@ -117,13 +117,14 @@ class Profiler:
         """A spiking neuron returned ``output`` (``num_steps`` steps stacked along dim 0, or one):
         record its spikes per time step and its membrane-update cost."""
         spk = output[0] if isinstance(output, (tuple, list)) else output
-        name = self._scopes.names[index]
         if not isinstance(spk, torch.Tensor):
+            name = self._scopes.names[index]
             raise SpikeprofError(f"spiking neuron {name!r} returned {type(spk).__name__}, expected spikes")
         spk = spk.detach()
         if num_steps is not None and (
             type(num_steps) is not int or num_steps < 1 or spk.dim() == 0 or spk.shape[0] % num_steps
         ):
+            name = self._scopes.names[index]
             raise SpikeprofError(
                 f"spiking neuron {name!r} was called with num_steps={num_steps!r} but returned spikes "
                 f"of shape {tuple(spk.shape)}; the first dimension must hold the steps"

@@ -77,6 +77,8 @@ def leaf_kind(module: nn.Module) -> str | None:
                 "and no child modules"
             )
     return kind
+
+
 _any_autocast = torch._C._is_any_autocast_enabled
 
 
