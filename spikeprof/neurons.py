@@ -176,9 +176,7 @@ class BinaryLeaky(snn.Leaky):
             # An explicit membrane: recompute its reset as snnTorch does.
             self.mem = mem
             self._last_spk = (mem > self._threshold).to(mem.dtype)
-        if num_steps is not None:
-            return torch.cat([self._step(step)[0] for step in time_steps(input_, num_steps)]), self.mem
-        return self._step(input_)
+        return self._step(input_) if num_steps is None else run_steps(self._step, input_, num_steps)
 
     def _step(self, input_: torch.Tensor):
         if self.mem.shape != input_.shape or self._last_spk is None:
@@ -248,9 +246,7 @@ class TernaryLeaky(nn.Module):
             self._last_spk = (mem >= self.threshold_pos).to(mem.dtype) - (mem <= self.threshold_neg).to(
                 mem.dtype
             )
-        if num_steps is not None:
-            return torch.cat([self._step(step)[0] for step in time_steps(input_, num_steps)]), self.mem
-        return self._step(input_)
+        return self._step(input_) if num_steps is None else run_steps(self._step, input_, num_steps)
 
     def _step(self, input_: torch.Tensor):
         if self.mem.shape != input_.shape or self._last_spk is None:
@@ -300,6 +296,16 @@ def time_steps(current: torch.Tensor, num_steps: int) -> tuple[torch.Tensor, ...
     if rest or num_steps < 1:
         raise ValueError(f"first dimension {current.shape[0]} is not a multiple of num_steps {num_steps}")
     return current.split(steps)
+
+
+def run_steps(step, current: torch.Tensor, num_steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """A neuron's multi-step call: ``step(block) -> (spk, mem)`` on each step in time order;
+    returns the spikes ``[T*B, ...]`` and the last step's membrane."""
+    spikes, mem = [], None
+    for block in time_steps(current, num_steps):
+        spk, mem = step(block)
+        spikes.append(spk)
+    return torch.cat(spikes), mem
 
 
 def step_over_time(neuron: nn.Module, current: torch.Tensor, num_steps: int) -> torch.Tensor:

@@ -169,7 +169,8 @@ class Counters:
         self._syn_acc.index_add_(0, layers, torch.stack([macs, acs, nnz], dim=1).to(self._syn_acc.device))
 
     def _fold_spikes(self) -> None:
-        """Count pending neuron outputs: +1s minus -1s and non-zeros per call, one batch per layer and shape.
+        """Count pending neuron outputs: +1s minus -1s and non-zeros per step of each call, batched
+        by layer, shape and steps per call.
 
         ``sign`` keeps graded spikes countable; float sums of 0/+-1 values are exact (float64
         for calls of 2^24 outputs or more).

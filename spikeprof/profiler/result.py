@@ -55,7 +55,6 @@ class StepProfile(_SpikeRates):
     spikes_neg: int
 
 
-
 @dataclass(frozen=True)
 class LayerProfile(_SpikeRates):
     """Totals for one module (by fully-qualified name), over all its calls."""

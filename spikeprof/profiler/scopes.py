@@ -44,7 +44,6 @@ class ScopeTracker:
         # Called with True when the innermost running module becomes a spiking neuron, False when
         # it stops being one: lets the profiler stop intercepting a neuron's own (uncounted) ops.
         self.on_neuron_scope = None
-        self.on_root_exit = None  # called when a call of the root module returns
         self.on_neuron_output = None  # called as (index, output, num_steps or None) when a neuron returns
         # Leaf fast path (see ``dispatch``): modules whose calls may be counted from their input.
         self.leaf_indices: frozenset[int] = frozenset()
@@ -114,8 +113,6 @@ class ScopeTracker:
                     self.on_neuron_output(index, output, kwargs.get("num_steps") if multistep else None)
                 if stack and stack[-1] == index:
                     stack.pop()
-                    if is_root and not stack and self.on_root_exit is not None:
-                        self.on_root_exit()
                     if is_neuron:
                         self.neuron_depth -= 1
                     parent_is_neuron = bool(stack) and stack[-1] in neurons
