@@ -21,9 +21,9 @@ import numpy as np
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-from spikeprof.envs import make_env  # noqa: E402
-from spikeprof.lidar_raster import DECAY, LidarGeometry, grid_to_rgb, lidar_image  # noqa: E402
-from spikeprof.presets import PRESETS, SCENARIOS, get_preset  # noqa: E402
+from spikeprof.sim.envs import make_env  # noqa: E402
+from spikeprof.sim.lidar_raster import DECAY, LidarGeometry, grid_to_rgb, lidar_image  # noqa: E402
+from spikeprof.sim.presets import PRESETS, SCENARIOS, get_preset  # noqa: E402
 
 
 def loop_image(scan: np.ndarray, ego_speed: float, heading: float, g: LidarGeometry) -> np.ndarray:

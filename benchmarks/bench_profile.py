@@ -26,9 +26,9 @@ import torch
 
 import spikeprof
 from spikeprof import checkpoint, nets
-from spikeprof.encoding import seed_encoders
+from spikeprof.nets.encoding import seed_encoders
 from spikeprof.profiler import profile
-from spikeprof.rollout import greedy_policy, run_episodes
+from spikeprof.rl.rollout import greedy_policy, run_episodes
 
 # CPU time of this process: far less sensitive than wall time to other jobs on a shared machine.
 CLOCK = time.process_time

@@ -9,7 +9,7 @@ For each variant it measures, in one process one after the other (so the figures
   batch size, updates/s, and one greedy action (batch 1);
 - from these, the split of a full cpu-preset run's work between simulation, observation building
   and learning, and its projected wall time with the learner overlapping the environment workers;
-- with ``--loop N``: a real ``spikeprof.dqn.train`` run of N steps (learning from the start),
+- with ``--loop N``: a real ``spikeprof.rl.dqn.train`` run of N steps (learning from the start),
   reporting the measured steps/s and updates/s of the overlapped loop (between its first and
   last finished episodes, so worker start-up is not counted; epsilon decays over 70 % of N, so
   most actions are greedy forwards, as late in a full run).
@@ -35,8 +35,8 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 def time_env(variant: str, steps: int, seed: int = 0) -> dict[str, float]:
     """Step a single environment with random actions; split simulation from observation time."""
-    from spikeprof.envs import MultiModalObservation, make_env
     from spikeprof.nets import INPUT_KEYS
+    from spikeprof.sim.envs import MultiModalObservation, make_env
 
     env = make_env("highway", "cpu", modalities=INPUT_KEYS[variant])
     inner = env.unwrapped
@@ -77,8 +77,8 @@ def time_env(variant: str, steps: int, seed: int = 0) -> dict[str, float]:
 def time_learner(variant: str, batch_size: int, repeats: int, threads: int) -> dict[str, float]:
     """One DQN update and one greedy action on random uint8 observations of the cpu preset's shapes."""
     from spikeprof import nets
-    from spikeprof.dqn import batch_to_torch, dqn_loss
-    from spikeprof.envs import make_env
+    from spikeprof.rl.dqn import batch_to_torch, dqn_loss
+    from spikeprof.sim.envs import make_env
 
     torch.set_num_threads(threads)
     env = make_env("highway", "cpu", modalities=nets.INPUT_KEYS[variant])
@@ -122,7 +122,7 @@ def time_learner(variant: str, batch_size: int, repeats: int, threads: int) -> d
 
 def time_loop(variant: str, steps: int) -> dict[str, float]:
     """A real overlapped training run of ``steps`` cpu-preset steps (updates from the first step)."""
-    from spikeprof import dqn
+    from spikeprof.rl import dqn
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
@@ -140,7 +140,7 @@ def time_loop(variant: str, steps: int) -> dict[str, float]:
 
 
 def main() -> None:
-    from spikeprof.dqn import get_config
+    from spikeprof.rl.dqn import get_config
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", nargs="+", default=["ann", "ssa", "ttsa", "dqn-4frame", "dqn-1frame"])

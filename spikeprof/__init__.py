@@ -7,13 +7,13 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
-    from spikeprof.envs import make_env as make_env
+    from spikeprof.sim.envs import make_env as make_env
 
 
 def __getattr__(name: str) -> Any:
     # Lazy so that `spikeprof --help` and light imports do not pay for torch/highway-env.
     if name == "make_env":
-        from spikeprof.envs import make_env
+        from spikeprof.sim.envs import make_env
 
         return make_env
     raise AttributeError(f"module 'spikeprof' has no attribute {name!r}")

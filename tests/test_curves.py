@@ -9,8 +9,8 @@ from typer.testing import CliRunner
 
 from spikeprof import checkpoint
 from spikeprof.cli import app
-from spikeprof.curves import CURVE_COLUMNS
-from spikeprof.profiler.rollouts import profile_rollouts
+from spikeprof.reporting.curves import CURVE_COLUMNS
+from spikeprof.reporting.rollouts import profile_rollouts
 
 runner = CliRunner()
 # A real, tiny cpu-preset run: 40 steps, checkpoints and evaluations at 20 and 40, few updates.

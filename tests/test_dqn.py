@@ -1,4 +1,4 @@
-"""DQN pieces of spikeprof.dqn: TD targets, loss, epsilon schedule, replay buffer, final observations."""
+"""DQN pieces of spikeprof.rl.dqn: TD targets, loss, epsilon schedule, replay buffer, final observations."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import pytest
 import torch
 from torch import nn
 
-from spikeprof import dqn
 from spikeprof.errors import SpikeprofError
+from spikeprof.rl import dqn
 
 
 class FixedQ(nn.Module):

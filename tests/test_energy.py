@@ -9,9 +9,8 @@ import snntorch as snn
 import torch
 from torch import nn
 
-from spikeprof import energy
 from spikeprof.errors import SpikeprofError
-from spikeprof.profiler import profile
+from spikeprof.profiler import energy, profile
 
 
 def test_horowitz_tables_hold_the_45nm_figures():

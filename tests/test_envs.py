@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spikeprof.envs import SCENARIOS, make_env
 from spikeprof.errors import SpikeprofError
-from spikeprof.presets import PRESETS, get_preset
+from spikeprof.sim.envs import SCENARIOS, make_env
+from spikeprof.sim.presets import PRESETS, get_preset
 
 # The paper highway preset simulates 50 vehicles at 15 Hz (~0.5 s per step): keep it to 1 step.
 STEPS = {("highway", "paper"): 1}

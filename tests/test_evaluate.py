@@ -1,4 +1,4 @@
-"""`spikeprof evaluate` and spikeprof.rollout: determinism under a seed, baselines, bad input."""
+"""`spikeprof evaluate` and spikeprof.rl.rollout: determinism under a seed, baselines, bad input."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from spikeprof import checkpoint, nets, rollout
+from spikeprof import checkpoint, nets
 from spikeprof.cli import app
-from spikeprof.envs import make_env
+from spikeprof.rl import rollout
+from spikeprof.sim.envs import make_env
 
 runner = CliRunner()
 

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from spikeprof.errors import SpikeprofError
-from spikeprof.lidar_raster import LidarGeometry, ego_footprint_cells, grid_to_rgb, lidar_grid, lidar_image
+from spikeprof.sim.lidar_raster import (
+    LidarGeometry,
+    ego_footprint_cells,
+    grid_to_rgb,
+    lidar_grid,
+    lidar_image,
+)
 
 PAPER = LidarGeometry(max_range=60.0, voxel=0.5, crop=150, sample_step=0.5, v_max=30.0)
 CPU = LidarGeometry(max_range=60.0, voxel=1.0, crop=75, sample_step=0.5, v_max=30.0)

@@ -10,10 +10,10 @@ import torch
 from gymnasium import spaces
 
 import spikeprof
-from spikeprof.attention import SpikingCrossAttention
 from spikeprof.errors import SpikeprofError
 from spikeprof.nets import SPIKING_VARIANTS, VARIANTS, build, build_from_config
-from spikeprof.neurons import reset_neurons, spiking_neurons
+from spikeprof.nets.attention import SpikingCrossAttention
+from spikeprof.nets.neurons import reset_neurons, spiking_neurons
 
 SHAPES = {
     "paper": {"bev": (1, 128, 128), "lidar": (3, 150, 150)},

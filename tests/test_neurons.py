@@ -9,8 +9,8 @@ import snntorch as snn
 import torch
 from torch import nn
 
-from spikeprof.encoding import BernoulliRateEncoder, seed_encoders
-from spikeprof.neurons import (
+from spikeprof.nets.encoding import BernoulliRateEncoder, seed_encoders
+from spikeprof.nets.neurons import (
     DEFAULT_BETA,
     BinaryLeaky,
     TernaryLeaky,

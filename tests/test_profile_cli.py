@@ -11,8 +11,9 @@ import torch
 from typer.testing import CliRunner
 
 import spikeprof
-from spikeprof import checkpoint, nets, report
+from spikeprof import checkpoint, nets
 from spikeprof.cli import app
+from spikeprof.reporting import report
 
 runner = CliRunner()
 

@@ -390,8 +390,8 @@ def _without_fields(layer, *names):
 
 
 def _leaf_cases():
-    from spikeprof.attention import TokenBatchNorm
-    from spikeprof.encoding import BernoulliRateEncoder
+    from spikeprof.nets.attention import TokenBatchNorm
+    from spikeprof.nets.encoding import BernoulliRateEncoder
 
     spikes = (torch.rand(6, 4, 9, 9, generator=torch.Generator().manual_seed(0)) < 0.3).float()
     real = torch.randn(6, 4, 9, 9, generator=torch.Generator().manual_seed(1))

@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from spikeprof.errors import SpikeprofError
-from spikeprof.neurons import BinaryLeaky, TernaryLeaky, reset_neurons
+from spikeprof.nets.neurons import BinaryLeaky, TernaryLeaky, reset_neurons
 from spikeprof.profiler import profile
 
 

@@ -11,8 +11,9 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from spikeprof import checkpoint, dqn
+from spikeprof import checkpoint
 from spikeprof.cli import app
+from spikeprof.rl import dqn
 
 runner = CliRunner()
 # Small but real: the cpu preset's highway env, one update per 2 steps after 30, in-process envs.

@@ -30,8 +30,8 @@ def curves(
 ) -> None:
     """Plot return/crashes/speed (from eval.csv) and spike density (profiled checkpoints) vs training step."""
     with user_errors():
-        from spikeprof.curves import collect, write_curves
         from spikeprof.errors import check_choice
+        from spikeprof.reporting.curves import collect, write_curves
 
         check_choice("device", device, ("cpu", "cuda"))
         out = out.expanduser()

@@ -21,7 +21,7 @@ def show_obs(
     """Write one PNG with the BEV image, the LiDAR pseudo-image and the ego heading/speed."""
     with user_errors():
         from spikeprof.errors import SpikeprofError, check_choice, check_positive
-        from spikeprof.presets import PRESETS, SCENARIOS
+        from spikeprof.sim.presets import PRESETS, SCENARIOS
 
         check_choice("scenario", env, SCENARIOS)
         check_choice("preset", preset, PRESETS)
@@ -32,7 +32,7 @@ def show_obs(
             raise SpikeprofError(f"--out must name a .png file, got {out}")
         check_out_file(out)
 
-        from spikeprof.obs_plot import plot_observation, snapshot
+        from spikeprof.sim.obs_plot import plot_observation, snapshot
 
         obs, state = snapshot(env, preset, seed, steps)
         written = plot_observation(obs, env, preset, seed, state, out)

@@ -27,9 +27,9 @@ _TABLE_HELP = "Energy table: fp32 | fp16 | int32 | int8 | FILE.json  [default: f
 
 
 def _load_models(checkpoints: list[Path], env: str | None, device: str):
-    from spikeprof import checkpoint
     from spikeprof.errors import check_choice
-    from spikeprof.presets import SCENARIOS
+    from spikeprof.rl import checkpoint
+    from spikeprof.sim.presets import SCENARIOS
 
     if env is not None:
         check_choice("env", env, SCENARIOS)
@@ -52,7 +52,7 @@ def _load_models(checkpoints: list[Path], env: str | None, device: str):
 
 
 def _profile_all(loaded, episodes: int, seed: int, device: str, progress: bool):
-    from spikeprof.profiler.rollouts import profile_rollouts
+    from spikeprof.reporting.rollouts import profile_rollouts
 
     runs = []
     for name, model, info, scenario in loaded:
@@ -92,9 +92,9 @@ def profile(
 ) -> None:
     """Profile checkpoints over greedy rollouts: layers.csv, timesteps.csv, summary.csv/json and PNGs."""
     with user_errors():
-        from spikeprof.energy import resolve_table
         from spikeprof.errors import check_choice, check_positive
-        from spikeprof.report import FORMATS, write_report
+        from spikeprof.profiler.energy import resolve_table
+        from spikeprof.reporting.report import FORMATS, write_report
 
         check_positive("episodes", episodes)
         if seed < 0:
@@ -174,8 +174,8 @@ def check(
     import math
 
     with user_errors():
-        from spikeprof import baseline as gate
-        from spikeprof.energy import resolve_table
+        from spikeprof.profiler.energy import resolve_table
+        from spikeprof.reporting import baseline as gate
 
         if not (math.isfinite(rtol) and rtol >= 0):
             raise SpikeprofError(f"rtol must be a finite number >= 0, got {rtol}")

@@ -1,4 +1,4 @@
-"""`spikeprof train` (DQN training, :mod:`spikeprof.dqn`) and `spikeprof evaluate` (greedy rollouts)."""
+"""`spikeprof train` (DQN training, :mod:`spikeprof.rl.dqn`) and `spikeprof evaluate` (greedy rollouts)."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def train(
 ) -> None:
     """Train a DQN agent; writes config.json, model.pt, checkpoints/, train.csv and eval.csv to --out."""
     with user_errors():
-        from spikeprof import dqn
+        from spikeprof.rl import dqn
 
         if steps is not None and steps <= 0:
             raise SpikeprofError(f"steps must be positive, got {steps}")
@@ -78,7 +78,7 @@ def evaluate(
     """Greedy rollouts of a checkpoint (or the idle / random baselines): per-episode rows and a summary."""
     with user_errors():
         from spikeprof.errors import check_choice, check_positive
-        from spikeprof.presets import PRESETS, SCENARIOS
+        from spikeprof.sim.presets import PRESETS, SCENARIOS
 
         check_choice("policy", policy, POLICIES)
         check_positive("episodes", episodes)
@@ -91,13 +91,13 @@ def evaluate(
         if preset is not None:
             check_choice("preset", preset, PRESETS)
 
-        from spikeprof import rollout
+        from spikeprof.rl import rollout
 
         if policy == "greedy":
             if checkpoint is None:
                 raise SpikeprofError("--policy greedy needs a CHECKPOINT (or use --policy idle / random)")
-            from spikeprof import checkpoint as ckpt
-            from spikeprof.dqn import resolve_device
+            from spikeprof.rl import checkpoint as ckpt
+            from spikeprof.rl.dqn import resolve_device
 
             dev = resolve_device(device)
             model, info = ckpt.load(checkpoint, map_location=str(dev))

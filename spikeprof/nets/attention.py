@@ -3,7 +3,7 @@
 Both take time-batched token tensors ``xq [T*B, Nq, D]`` (queries) and ``xkv [T*B, Nk, D]``
 (keys and values), step t in rows ``t*B .. t*B+B-1``, and return spikes ``[T*B, Nq, D]``.
 Linear projections and batch norms run over all T steps in one call; spiking neurons are
-per-step modules called T times in time order (``spikeprof.neurons.step_over_time``).
+per-step modules called T times in time order (``spikeprof.nets.neurons.step_over_time``).
 
 Every piece of non-spiking arithmetic is a module of its own so a module-scoped profiler can
 name it: ``TokenBatchNorm`` for BN, ``Scale`` for the omega multiply.
@@ -19,7 +19,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from spikeprof.neurons import BinaryLeaky, TernaryLeaky, step_over_time
+from spikeprof.nets.neurons import BinaryLeaky, TernaryLeaky, step_over_time
 
 
 class Scale(nn.Module):

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from spikeprof.errors import SpikeprofError, check_positive
-from spikeprof.presets import get_preset
+from spikeprof.sim.presets import get_preset
 
 
 def snapshot(scenario: str, preset: str, seed: int, steps: int) -> tuple[dict[str, np.ndarray], dict]:
@@ -18,7 +18,7 @@ def snapshot(scenario: str, preset: str, seed: int, steps: int) -> tuple[dict[st
 
     Returns the last observation and a dict with ``step`` (steps taken), ``ended`` and ``crashed``.
     """
-    from spikeprof.envs import make_env
+    from spikeprof.sim.envs import make_env
 
     check_positive("steps", steps)
     if seed < 0:

@@ -26,8 +26,8 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from spikeprof import energy
-from spikeprof.profiler.rollouts import RolloutProfile
+from spikeprof.profiler import energy
+from spikeprof.reporting.rollouts import RolloutProfile
 
 LAYER_COLUMNS = (
     "model",
@@ -155,7 +155,7 @@ def summary_rows(runs: Sequence[RolloutProfile], table: energy.EnergyTable) -> l
     """One row per model: episode statistics, global densities, counts and energy per decision.
 
     ``energy_pj_paper`` applies the appendix formula with FLOPs = dense MACs of one time step
-    (``dense_macs / num_steps``) and the global density (see ``spikeprof.energy``);
+    (``dense_macs / num_steps``) and the global density (see ``spikeprof.profiler.energy``);
     ``energy_vs_ann`` divides ``energy_pj`` by that of the first ``ann`` model in ``runs``.
     """
     rows = []

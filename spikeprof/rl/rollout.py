@@ -1,7 +1,7 @@
 """Evaluation rollouts: run a policy for whole episodes and collect per-episode statistics.
 
 A *policy* is any callable ``policy(obs) -> action`` on one (unbatched) observation dict from
-:func:`spikeprof.envs.make_env`. Policies that use randomness also have ``reset(seed)``, which
+:func:`spikeprof.sim.envs.make_env`. Policies that use randomness also have ``reset(seed)``, which
 :func:`run_episodes` calls before every episode, so that episode ``i`` of a run with seed ``s``
 is reproducible on its own: the environment is reset with seed ``s + i`` and the policy is
 reseeded with ``s + i``.
@@ -111,7 +111,7 @@ def run_episodes(
     check_positive("episodes", episodes)
     own_env = env is None
     if own_env:
-        from spikeprof.envs import make_env
+        from spikeprof.sim.envs import make_env
 
         keys = getattr(policy, "input_keys", None)
         env = make_env(scenario, preset, **({"modalities": tuple(keys)} if keys else {}))
@@ -139,7 +139,7 @@ class GreedyPolicy:
     The network's forward takes the raw uint8 images; this class only adds the batch axis,
     moves them to ``device`` and runs the forward in eval mode under ``torch.no_grad()``.
     The spiking nets' Bernoulli rate encoders are switched to a private generator seeded by
-    ``seed`` / :meth:`reset` (:func:`spikeprof.encoding.seed_encoders`), so the same seed gives
+    ``seed`` / :meth:`reset` (:func:`spikeprof.nets.encoding.seed_encoders`), so the same seed gives
     the same actions whatever else used the global torch RNG, on CPU and GPU alike.
     :meth:`release` hands the encoders back to the global RNG (training does this after each
     evaluation).
@@ -155,13 +155,13 @@ class GreedyPolicy:
 
     def reset(self, seed: int) -> None:
         """Restart the encoders' random stream at ``seed``."""
-        from spikeprof.encoding import seed_encoders
+        from spikeprof.nets.encoding import seed_encoders
 
         seed_encoders(self.model, seed)
 
     def release(self) -> None:
         """Let the model's encoders draw from the global torch RNG again."""
-        from spikeprof.encoding import seed_encoders
+        from spikeprof.nets.encoding import seed_encoders
 
         seed_encoders(self.model, None)
 

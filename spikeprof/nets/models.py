@@ -20,12 +20,12 @@ MM-DQN (Section 4, Appendix C; choices where the paper's text and the authors' c
   ``x = x + FF(LN(x))`` with FF 32 -> 128 -> 32. (The paper's text writes post-norm
   ``LN(x + Sublayer(x))``.) The ANN uses ``nn.MultiheadAttention(32, 8)`` and ReLU in the FF
   (the paper: "ReLU activations are used throughout"; the authors' ANN uses GELU); the SNNs a
-  binary LIF in the FF and SSA / TTSA (``spikeprof.attention``) for the attention.
+  binary LIF in the FF and SSA / TTSA (``spikeprof.nets.attention``) for the attention.
 * Head: flatten Nq x 32 -> 512 -> ReLU / binary LIF -> 5. Spiking nets' Q-values are the sum of
   the head's outputs over the T = 5 steps.
 
-Spiking nets: the /255 image is Bernoulli rate-coded (``spikeprof.encoding``), every ReLU is a
-binary LIF (``spikeprof.neurons``: beta = exp(-1/tau_m), tau_m = 2, threshold 1, subtractive
+Spiking nets: the /255 image is Bernoulli rate-coded (``spikeprof.nets.encoding``), every ReLU is a
+binary LIF (``spikeprof.nets.neurons``: beta = exp(-1/tau_m), tau_m = 2, threshold 1, subtractive
 reset, arctangent surrogate); stateless layers run on all T steps at once (``[T*B, ...]``) and
 each per-step neuron is called T times in time order; all neuron state is reset at the start
 of every forward.
@@ -43,10 +43,10 @@ from typing import Any
 import torch
 from torch import nn
 
-from spikeprof.attention import SpikingCrossAttention, TernaryTemporalAttention
-from spikeprof.encoding import BernoulliRateEncoder
 from spikeprof.errors import SpikeprofError, check_choice
-from spikeprof.neurons import DEFAULT_BETA, BinaryLeaky, reset_neurons, step_over_time
+from spikeprof.nets.attention import SpikingCrossAttention, TernaryTemporalAttention
+from spikeprof.nets.encoding import BernoulliRateEncoder
+from spikeprof.nets.neurons import DEFAULT_BETA, BinaryLeaky, reset_neurons, step_over_time
 
 VARIANTS = ("ann", "ssa", "ttsa", "dqn-4frame", "dqn-1frame")
 SPIKING_VARIANTS = ("ssa", "ttsa")

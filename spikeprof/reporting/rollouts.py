@@ -9,7 +9,7 @@ from torch import nn
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import ProfileResult, profile
-from spikeprof.rollout import EpisodeStats, greedy_policy, run_episodes, summarize
+from spikeprof.rl.rollout import EpisodeStats, greedy_policy, run_episodes, summarize
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,7 @@ class RolloutProfile:
 
     @property
     def summary(self) -> dict[str, float]:
-        """Episode statistics (see ``spikeprof.rollout.summarize``)."""
+        """Episode statistics (see ``spikeprof.rl.rollout.summarize``)."""
         return summarize(self.episodes)
 
 

@@ -18,7 +18,7 @@ cores. Results do not depend on timing: the same seed gives the same run.
 Files in the run folder (all written atomically, temp file + ``os.replace``):
 
 - ``config.json``: variant, scenario, preset, seed and every hyperparameter of the run;
-- ``model.pt``: the latest checkpoint (:func:`spikeprof.checkpoint.save`), what
+- ``model.pt``: the latest checkpoint (:func:`spikeprof.rl.checkpoint.save`), what
   ``spikeprof evaluate`` reads; ``checkpoints/step_NNNNNNN.pt``: one per checkpoint;
 - ``trainer_state.pt``: what ``--resume`` needs besides the model: online and target weights,
   Adam state, step and episode counters, the random streams (numpy and torch);
@@ -132,7 +132,7 @@ CPU_REDUCTIONS: tuple[tuple[str, str], ...] = (
 
 def get_config(preset: str, **overrides: Any) -> DQNConfig:
     """The hyperparameters of ``preset`` with ``overrides`` (None values ignored), validated."""
-    from spikeprof.presets import PRESETS
+    from spikeprof.sim.presets import PRESETS
 
     check_choice("preset", preset, PRESETS)
     fields = {f.name for f in dataclasses.fields(DQNConfig)}
@@ -329,7 +329,7 @@ def holds_run(out: Path) -> bool:
 
 def _worker_env(scenario: str, preset: str, modalities: tuple[str, ...]) -> Any:
     """Make one environment; in a worker process, leave Ctrl-C to the learner (it checkpoints)."""
-    from spikeprof.envs import make_env
+    from spikeprof.sim.envs import make_env
 
     if multiprocessing.parent_process() is not None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -428,7 +428,7 @@ def prepare_run(out: Path, *, variant: str | None, scenario: str | None, preset:
     ``config.json``; any value given explicitly must match it.
     """
     from spikeprof.nets import VARIANTS
-    from spikeprof.presets import PRESETS, SCENARIOS
+    from spikeprof.sim.presets import PRESETS, SCENARIOS
 
     if resume and force:
         raise SpikeprofError("--resume and --force exclude each other")
@@ -504,9 +504,10 @@ def train(spec: RunSpec, out: Path, *, resume: bool = False, device: str = "auto
     written) and SpikeprofError for bad input. ``torch_threads`` defaults to the cores left over
     by the environment workers (at least 1).
     """
-    from spikeprof import checkpoint, nets
-    from spikeprof.envs import make_env
-    from spikeprof.rollout import greedy_policy, run_episodes, summarize
+    from spikeprof import nets
+    from spikeprof.rl import checkpoint
+    from spikeprof.rl.rollout import greedy_policy, run_episodes, summarize
+    from spikeprof.sim.envs import make_env
 
     cfg = spec.dqn
     dev = resolve_device(device)

@@ -7,7 +7,7 @@ override, energy table) and, per model, the values the gate watches:
 * per layer: ``density`` (spiking layers) and ``energy_pj`` (every layer);
 * the unclassified ops (op names) the profiler reported.
 
-All per decision (see ``spikeprof.report``). A value passes when
+All per decision (see ``spikeprof.reporting.report``). A value passes when
 ``|now - baseline| <= rtol * |baseline|`` (so a baseline of 0 must stay exactly 0).
 """
 
@@ -20,10 +20,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from spikeprof import energy
 from spikeprof.errors import SpikeprofError
-from spikeprof.profiler.rollouts import RolloutProfile
-from spikeprof.report import atomic_write_text, json_text, layer_rows, summary_rows
+from spikeprof.profiler import energy
+from spikeprof.reporting.report import atomic_write_text, json_text, layer_rows, summary_rows
+from spikeprof.reporting.rollouts import RolloutProfile
 
 FORMAT = "spikeprof-baseline"
 FORMAT_VERSION = 1

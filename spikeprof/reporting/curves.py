@@ -1,6 +1,6 @@
 """Training curves of DQN runs: evaluation return, crashes and speed vs step, spike density vs step.
 
-Reads run folders written by :func:`spikeprof.dqn.train` (``config.json``, ``eval.csv``,
+Reads run folders written by :func:`spikeprof.rl.dqn.train` (``config.json``, ``eval.csv``,
 ``checkpoints/step_NNNNNNN.pt``) without writing into them, so it is safe on a run that is still
 training. The behaviour curves come straight from ``eval.csv`` (greedy evaluations during
 training); the density curve is measured here, by profiling every saved checkpoint of a spiking
@@ -31,9 +31,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from spikeprof.dqn import EVAL_COLUMNS
 from spikeprof.errors import SpikeprofError, check_positive
-from spikeprof.report import _figure, _save, atomic_write, atomic_write_text, csv_text
+from spikeprof.reporting.report import _figure, _save, atomic_write, atomic_write_text, csv_text
+from spikeprof.rl.dqn import EVAL_COLUMNS
 
 CURVE_COLUMNS = ("run", "variant", "step", "return_mean", "return_std", "crash_per_episode", "crash_per_step",
                  "speed_mean", "density_mean")
@@ -128,8 +128,8 @@ def measure_density(run: RunCurves, *, episodes: int, seed: int, device: str = "
     The model is profiled on the scenario and preset it was trained on. Does nothing for a
     non-spiking run.
     """
-    from spikeprof import checkpoint
-    from spikeprof.profiler.rollouts import profile_rollouts
+    from spikeprof.reporting.rollouts import profile_rollouts
+    from spikeprof.rl import checkpoint
 
     if not run.spiking:
         return
