@@ -24,3 +24,12 @@ def check_positive(name: str, value: int | float) -> int | float:
     if not value > 0:
         raise SpikeprofError(f"{name} must be positive, got {value}")
     return value
+
+
+def check_seed(seed: object, name: str = "seed") -> int:
+    """Return ``seed`` if it is a non-negative integer, else raise a one-line SpikeprofError."""
+    import numbers
+
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise SpikeprofError(f"{name} must be a non-negative integer, got {seed!r}")
+    return int(seed)

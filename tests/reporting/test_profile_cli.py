@@ -199,7 +199,7 @@ def test_profile_refuses_missing_checkpoint_and_missing_out_parent(tmp_path, che
 def test_shipped_gate_passes_on_a_shipped_model_and_fails_when_its_threshold_changes(tmp_path):
     # The CI gate itself: the shipped baseline against the shipped checkpoint, then the same
     # checkpoint with its neurons' thresholds changed in the file (same name, same weights).
-    repo = Path(__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[2]
     shipped, baseline = repo / "models" / "ssa-highway.pt", repo / "reports" / "baseline.json"
     passed = runner.invoke(app, ["check", str(shipped), "--baseline", str(baseline)])
     assert passed.exit_code == 0, passed.output
