@@ -45,6 +45,7 @@ def train(
     """Train a DQN agent; writes config.json, model.pt, checkpoints/, train.csv and eval.csv to --out."""
     with user_errors():
         from spikeprof.rl import dqn
+        from spikeprof.rl.device import resolve_device
 
         if steps is not None and steps <= 0:
             raise SpikeprofError(f"steps must be positive, got {steps}")
@@ -56,7 +57,7 @@ def train(
             preset = preset or "cpu"
         spec = dqn.prepare_run(out, variant=variant, scenario=env, preset=preset, seed=seed, resume=resume,
                                force=force, **hyper)
-        dqn.resolve_device(device)
+        resolve_device(device)
         try:
             dqn.train(spec, out, resume=resume, device=device, quiet=quiet, log=typer.echo)
         except dqn.Interrupted as stopped:
@@ -97,7 +98,7 @@ def evaluate(
             if checkpoint is None:
                 raise SpikeprofError("--policy greedy needs a CHECKPOINT (or use --policy idle / random)")
             from spikeprof.rl import checkpoint as ckpt
-            from spikeprof.rl.dqn import resolve_device
+            from spikeprof.rl.device import resolve_device
 
             dev = resolve_device(device)
             model, info = ckpt.load(checkpoint, map_location=str(dev))

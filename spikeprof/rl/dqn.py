@@ -48,6 +48,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from spikeprof.errors import SpikeprofError, check_choice, check_positive
+from spikeprof.rl.device import resolve_device
 
 # --------------------------------------------------------------------------------------------
 # Hyperparameters
@@ -372,16 +373,6 @@ def reset_seeds(seed: int, step: int, num_envs: int) -> list[int]:
     ``eval_seed + j`` nor between a run and its resumption.
     """
     return [int(s) for s in np.random.SeedSequence([seed, step]).generate_state(num_envs)]
-
-
-def resolve_device(device: str) -> torch.device:
-    """``auto`` -> cuda when available, else cpu; ``cuda`` without a GPU is an error."""
-    check_choice("device", device, ("auto", "cpu", "cuda"))
-    if device == "auto":
-        device = "cuda" if torch.cuda.is_available() else "cpu"
-    if device == "cuda" and not torch.cuda.is_available():
-        raise SpikeprofError("device 'cuda' requested but torch sees no CUDA GPU; use --device cpu")
-    return torch.device(device)
 
 
 # --------------------------------------------------------------------------------------------
