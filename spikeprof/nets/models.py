@@ -43,14 +43,21 @@ from typing import Any
 import torch
 from torch import nn
 
-from spikeprof.errors import SpikeprofError, check_choice
+from spikeprof.errors import SpikeprofError
 from spikeprof.nets.attention import SpikingCrossAttention, TernaryTemporalAttention
+from spikeprof.nets.blocks import (
+    ConvStack,
+    CrossBlock,
+    LIFSpec,
+    QHead,
+    SpikingCrossBlock,
+    TokenEmbedding,
+    conv_output_hw,
+)
 from spikeprof.nets.encoding import BernoulliRateEncoder
-from spikeprof.nets.neurons import DEFAULT_BETA, BinaryLeaky, reset_neurons, step_over_time
+from spikeprof.nets.neurons import reset_neurons
 
-VARIANTS = ("ann", "ssa", "ttsa", "dqn-4frame", "dqn-1frame")
 SPIKING_VARIANTS = ("ssa", "ttsa")
-NUM_ACTIONS = 5
 INPUT_KEYS = {
     "ann": ("bev", "lidar"),
     "ssa": ("bev", "lidar"),
@@ -58,145 +65,7 @@ INPUT_KEYS = {
     "dqn-4frame": ("bev_stack",),
     "dqn-1frame": ("bev",),
 }
-
-_MMDQN_DEFAULTS: dict[str, Any] = {
-    "bev_kernels": (5, 3, 3),
-    "bev_strides": (3, 2, 1),
-    "lidar_kernels": (7, 5, 3),
-    "lidar_strides": (3, 3, 1),
-    "channels": (8, 16, 16),
-    "d_model": 32,
-    "num_heads": 8,
-    "d_ff": 128,
-    "head_hidden": 512,
-    "query_modality": "lidar",
-}
-_SPIKING_DEFAULTS: dict[str, Any] = {
-    "num_steps": 5,
-    "beta": DEFAULT_BETA,
-    "threshold": 1.0,
-    "attn_threshold": 1.0,
-}
-_VARIANT_DEFAULTS: dict[str, dict[str, Any]] = {
-    "ann": dict(_MMDQN_DEFAULTS),
-    "ssa": {**_MMDQN_DEFAULTS, **_SPIKING_DEFAULTS, "attn_scale": 0.18, "ssa_order": "qk_first"},
-    "ttsa": {**_MMDQN_DEFAULTS, **_SPIKING_DEFAULTS, "attn_scale": None, "ternary_threshold_neg": -4.0},
-    "dqn-4frame": {"channels": (32, 64, 64), "kernels": (8, 4, 3), "strides": (4, 2, 1), "hidden": 512},
-    "dqn-1frame": {"channels": (32, 64, 64), "kernels": (8, 4, 3), "strides": (4, 2, 1), "hidden": 512},
-}
-
-
-def conv_output_hw(hw: Sequence[int], kernels: Sequence[int], strides: Sequence[int]) -> tuple[int, int]:
-    """Spatial size after unpadded convs: ``floor((n - k) / s) + 1`` per layer, in pixels."""
-    h, w = hw
-    for k, s in zip(kernels, strides, strict=True):
-        h, w = (h - k) // s + 1, (w - k) // s + 1
-    return h, w
-
-
-class ConvStack(nn.Module):
-    """Unpadded convs, each followed by ReLU (``num_steps == 0``) or a binary LIF over T steps."""
-
-    def __init__(
-        self,
-        in_channels: int,
-        channels: Sequence[int],
-        kernels: Sequence[int],
-        strides: Sequence[int],
-        num_steps: int = 0,
-        beta: float = DEFAULT_BETA,
-        threshold: float = 1.0,
-    ):
-        super().__init__()
-        self.num_steps = num_steps
-        self.convs = nn.ModuleList()
-        self.acts = nn.ModuleList()
-        for out_channels, k, s in zip(channels, kernels, strides, strict=True):
-            self.convs.append(nn.Conv2d(in_channels, out_channels, k, s))
-            self.acts.append(BinaryLeaky(beta, threshold) if num_steps else nn.ReLU())
-            in_channels = out_channels
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        for conv, act in zip(self.convs, self.acts, strict=True):
-            x = conv(x)
-            x = step_over_time(act, x, self.num_steps) if self.num_steps else act(x)
-        return x
-
-
-class TokenEmbedding(nn.Module):
-    """Feature map ``[N', C, h, w]`` -> tokens ``[N', h*w, d_model]``: Linear plus learnable position."""
-
-    def __init__(self, in_channels: int, d_model: int, num_tokens: int):
-        super().__init__()
-        self.proj = nn.Linear(in_channels, d_model)
-        self.pos = nn.Parameter(torch.randn(num_tokens, d_model) * 0.02)
-
-    def forward(self, fmap: torch.Tensor) -> torch.Tensor:
-        return self.proj(fmap.flatten(2).transpose(1, 2)) + self.pos
-
-
-class CrossBlock(nn.Module):
-    """ANN pre-norm cross-attention block: ``x = q + MHA(LN q, LN kv)``, ``x = x + FF(LN x)``."""
-
-    def __init__(self, d_model: int, num_heads: int, d_ff: int):
-        super().__init__()
-        self.norm_q = nn.LayerNorm(d_model)
-        self.norm_kv = nn.LayerNorm(d_model)
-        self.attn = nn.MultiheadAttention(d_model, num_heads, batch_first=True)
-        self.norm_ff = nn.LayerNorm(d_model)
-        self.ff1 = nn.Linear(d_model, d_ff)
-        self.ff_act = nn.ReLU()
-        self.ff2 = nn.Linear(d_ff, d_model)
-
-    def forward(self, xq: torch.Tensor, xkv: torch.Tensor) -> torch.Tensor:
-        kv = self.norm_kv(xkv)
-        x = xq + self.attn(self.norm_q(xq), kv, kv, need_weights=False)[0]
-        return x + self.ff2(self.ff_act(self.ff1(self.norm_ff(x))))
-
-
-class SpikingCrossBlock(nn.Module):
-    """Spiking pre-norm cross block: the ANN block with SSA/TTSA attention and a LIF in the FF."""
-
-    def __init__(
-        self, attn: nn.Module, d_model: int, d_ff: int, num_steps: int, beta: float, threshold: float
-    ):
-        super().__init__()
-        self.num_steps = num_steps
-        self.norm_q = nn.LayerNorm(d_model)
-        self.norm_kv = nn.LayerNorm(d_model)
-        self.attn = attn
-        self.norm_ff = nn.LayerNorm(d_model)
-        self.ff1 = nn.Linear(d_model, d_ff)
-        self.ff_lif = BinaryLeaky(beta, threshold)
-        self.ff2 = nn.Linear(d_ff, d_model)
-
-    def forward(self, xq: torch.Tensor, xkv: torch.Tensor) -> torch.Tensor:
-        x = xq + self.attn(self.norm_q(xq), self.norm_kv(xkv))
-        hidden = step_over_time(self.ff_lif, self.ff1(self.norm_ff(x)), self.num_steps)
-        return x + self.ff2(hidden)
-
-
-class QHead(nn.Module):
-    """Flattened tokens -> hidden -> ReLU or binary LIF -> one value per action."""
-
-    def __init__(
-        self,
-        in_features: int,
-        hidden: int,
-        num_steps: int = 0,
-        beta: float = DEFAULT_BETA,
-        threshold: float = 1.0,
-    ):
-        super().__init__()
-        self.num_steps = num_steps
-        self.fc1 = nn.Linear(in_features, hidden)
-        self.act = BinaryLeaky(beta, threshold) if num_steps else nn.ReLU()
-        self.fc2 = nn.Linear(hidden, NUM_ACTIONS)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = self.fc1(x)
-        x = step_over_time(self.act, x, self.num_steps) if self.num_steps else self.act(x)
-        return self.fc2(x)
+"""Observation keys each variant reads (the env computes only these)."""
 
 
 def _check_uint8(obs: Mapping[str, torch.Tensor], keys: Sequence[str]) -> None:
@@ -220,7 +89,7 @@ class MMDQN(nn.Module):
         cfg = self.config
         spiking = variant in SPIKING_VARIANTS
         self.num_steps = int(cfg["num_steps"]) if spiking else 1
-        steps = self.num_steps if spiking else 0  # 0: ReLU layers
+        neuron = LIFSpec(self.num_steps, cfg["beta"], cfg["threshold"]) if spiking else None
         neuron_kw = {"beta": cfg["beta"], "threshold": cfg["threshold"]} if spiking else {}
         d_model = cfg["d_model"]
 
@@ -230,7 +99,7 @@ class MMDQN(nn.Module):
             shape = cfg[f"{name}_shape"]
             kernels, strides = cfg[f"{name}_kernels"], cfg[f"{name}_strides"]
             grids[name] = conv_output_hw(shape[1:], kernels, strides)
-            stack = ConvStack(shape[0], cfg["channels"], kernels, strides, steps, **neuron_kw)
+            stack = ConvStack(shape[0], cfg["channels"], kernels, strides, neuron)
             setattr(self, f"{name}_conv", stack)
             num_tokens = grids[name][0] * grids[name][1]
             setattr(self, f"{name}_embed", TokenEmbedding(cfg["channels"][-1], d_model, num_tokens))
@@ -261,8 +130,8 @@ class MMDQN(nn.Module):
                     ternary_threshold_neg=cfg["ternary_threshold_neg"],
                     **neuron_kw,
                 )
-            self.cross = SpikingCrossBlock(attn, d_model, cfg["d_ff"], self.num_steps, **neuron_kw)
-        self.head = QHead(num_queries * d_model, cfg["head_hidden"], steps, **neuron_kw)
+            self.cross = SpikingCrossBlock(attn, d_model, cfg["d_ff"], neuron)
+        self.head = QHead(num_queries * d_model, cfg["head_hidden"], neuron)
         if spiking:
             self._init_synapses_feeding_neurons()
 
@@ -324,96 +193,3 @@ class NatureDQN(nn.Module):
         _check_uint8(obs, self.input_keys)
         frames = obs[self.input_keys[0]].float().div_(255.0)
         return self.head(self.features(frames).flatten(1))
-
-
-def _obs_shapes(variant: str, obs_space: Any) -> dict[str, tuple[int, ...]]:
-    """``{key}_shape`` entries for the observation keys the variant reads."""
-    spaces = getattr(obs_space, "spaces", obs_space)
-    if not isinstance(spaces, Mapping):
-        raise SpikeprofError(f"obs_space must be a gymnasium.spaces.Dict, got {type(obs_space).__name__}")
-    shapes = {}
-    for key in INPUT_KEYS[variant]:
-        if key not in spaces:
-            raise SpikeprofError(
-                f"variant {variant!r} needs observation {key!r}; "
-                f"the space has {', '.join(spaces) or 'nothing'}"
-            )
-        shape = tuple(int(n) for n in spaces[key].shape)
-        if len(shape) != 3:
-            raise SpikeprofError(f"observation {key!r} must be an image (C, H, W), got shape {shape}")
-        shapes[f"{key}_shape"] = shape
-    return shapes
-
-
-def _validate(variant: str, config: dict[str, Any]) -> None:
-    positive = (
-        "num_steps",
-        "d_model",
-        "num_heads",
-        "d_ff",
-        "head_hidden",
-        "hidden",
-        "threshold",
-        "attn_threshold",
-    )
-    for key in positive:
-        if key in config and not (isinstance(config[key], (int, float)) and config[key] > 0):
-            raise SpikeprofError(f"{key} must be positive, got {config[key]!r}")
-    if "num_steps" in config and not isinstance(config["num_steps"], int):
-        raise SpikeprofError(f"num_steps must be an integer, got {config['num_steps']!r}")
-    if "beta" in config and not 0 <= config["beta"] <= 1:
-        raise SpikeprofError(f"beta must be in [0, 1], got {config['beta']!r}")
-    if "ternary_threshold_neg" in config and not config["ternary_threshold_neg"] < 0:
-        raise SpikeprofError(
-            f"ternary_threshold_neg must be negative, got {config['ternary_threshold_neg']!r}"
-        )
-    if "query_modality" in config:
-        check_choice("query_modality", config["query_modality"], ("lidar", "bev"))
-    if "ssa_order" in config:
-        check_choice("ssa_order", config["ssa_order"], ("qk_first", "kv_first"))
-    if "d_model" in config and config["d_model"] % config["num_heads"]:
-        raise SpikeprofError(
-            f"d_model {config['d_model']} is not divisible by num_heads {config['num_heads']}"
-        )
-    for key, value in config.items():
-        if key.endswith("_shape"):
-            kind = key.removesuffix("_shape")
-            prefix = "" if variant.startswith("dqn") else f"{kind}_"
-            h, w = conv_output_hw(value[1:], config[f"{prefix}kernels"], config[f"{prefix}strides"])
-            if h < 1 or w < 1:
-                raise SpikeprofError(
-                    f"observation {kind!r} of shape {tuple(value)} is too small for the convs"
-                )
-
-
-def build_from_config(variant: str, config: Mapping[str, Any]) -> nn.Module:
-    """Rebuild a network from its ``variant`` and ``config`` (as stored in a checkpoint)."""
-    check_choice("variant", variant, VARIANTS)
-    config = dict(config)
-    expected = set(_VARIANT_DEFAULTS[variant]) | {f"{key}_shape" for key in INPUT_KEYS[variant]}
-    if set(config) != expected:
-        missing, extra = sorted(expected - set(config)), sorted(set(config) - expected)
-        raise SpikeprofError(f"config for {variant!r} does not match: missing {missing}, unexpected {extra}")
-    _validate(variant, config)
-    cls = NatureDQN if variant.startswith("dqn") else MMDQN
-    return cls(variant, config)
-
-
-def build(variant: str, obs_space: Any, **overrides: Any) -> nn.Module:
-    """Build ``variant`` for ``obs_space`` (a ``gymnasium.spaces.Dict``) with the paper's defaults.
-
-    ``overrides`` replace defaults by name (e.g. ``num_steps=3``, ``query_modality="bev"``,
-    ``ssa_order="kv_first"``); an unknown name raises ``SpikeprofError`` listing the valid ones.
-    """
-    check_choice("variant", variant, VARIANTS)
-    defaults = _VARIANT_DEFAULTS[variant]
-    unknown = sorted(set(overrides) - set(defaults))
-    if unknown:
-        raise SpikeprofError(
-            f"unknown option {unknown[0]!r} for variant {variant!r}; valid options: {', '.join(defaults)}"
-        )
-    config = {**defaults, **overrides}
-    # Plain-Python config: tuples for sequences, so it survives a weights_only checkpoint.
-    config = {k: tuple(v) if isinstance(v, list) else v for k, v in config.items()}
-    config.update(_obs_shapes(variant, obs_space))
-    return build_from_config(variant, config)
