@@ -30,10 +30,12 @@ def curves(
 ) -> None:
     """Plot return/crashes/speed (from eval.csv) and spike density (profiled checkpoints) vs training step."""
     with user_errors():
-        from spikeprof.errors import check_choice
+        from spikeprof.errors import check_seed
         from spikeprof.reporting.curves import collect, write_curves
+        from spikeprof.rl.device import resolve_device
 
-        check_choice("device", device, ("cpu", "cuda"))
+        check_seed(seed, "--seed")
+        resolve_device(device, ("cpu", "cuda"))
         out = out.expanduser()
         if not out.parent.resolve().is_dir():
             raise SpikeprofError(f"output folder's parent does not exist: {out.parent.resolve()}")

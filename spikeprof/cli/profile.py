@@ -24,17 +24,24 @@ def register(app: typer.Typer) -> None:
 
 
 _TABLE_HELP = "Energy table: fp32 | fp16 | int32 | int8 | FILE.json  [default: fp32]"
+_DEVICES = ("cpu", "cuda")
+
+
+def _check_device(device: str) -> None:
+    """Refuse an unknown device, or cuda without CUDA, before any checkpoint is read."""
+    from spikeprof.rl.device import resolve_device
+
+    resolve_device(device, _DEVICES)
 
 
 def _load_models(checkpoints: list[Path], env: str | None, device: str):
+    """Load every checkpoint; ``(name, model, info, scenario)`` each, ``scenario`` = ``env`` or its own."""
     from spikeprof.errors import check_choice
     from spikeprof.rl import checkpoint
     from spikeprof.sim.presets import SCENARIOS
 
     if env is not None:
         check_choice("env", env, SCENARIOS)
-    if device not in ("cpu", "cuda"):
-        raise SpikeprofError(f"unknown device {device!r}; valid choices: cpu, cuda")
     names = [path.stem for path in checkpoints]
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:
@@ -45,7 +52,8 @@ def _load_models(checkpoints: list[Path], env: str | None, device: str):
         scenario = env or info["scenario"]
         if scenario != info["scenario"]:
             typer.echo(
-                f"note: {path.name} was trained on {info['scenario']}; profiling it on {scenario}", err=True
+                f"warning: {path.name} was trained on {info['scenario']}; profiling it on {scenario}",
+                err=True,
             )
         loaded.append((path.stem, model, info, scenario))
     return loaded
@@ -92,15 +100,15 @@ def profile(
 ) -> None:
     """Profile checkpoints over greedy rollouts: layers.csv, timesteps.csv, summary.csv/json and PNGs."""
     with user_errors():
-        from spikeprof.errors import check_choice, check_positive
+        from spikeprof.errors import check_choice, check_positive, check_seed
         from spikeprof.profiler.energy import resolve_table
         from spikeprof.reporting.report import FORMATS, write_report
 
         check_positive("episodes", episodes)
-        if seed < 0:
-            raise SpikeprofError(f"--seed must be a non-negative integer, got {seed}")
+        check_seed(seed, "--seed")
         for fmt in formats:
             check_choice("format", fmt, FORMATS)
+        _check_device(device)
         table = resolve_table(energy_table, e_mac, e_ac)
         if out is None:
             extra = f"-and-{len(checkpoints) - 1}-more" if len(checkpoints) > 1 else ""
@@ -174,18 +182,18 @@ def check(
     import math
 
     with user_errors():
+        from spikeprof.errors import check_positive, check_seed
         from spikeprof.profiler.energy import resolve_table
         from spikeprof.reporting import baseline as gate
 
         if not (math.isfinite(rtol) and rtol >= 0):
             raise SpikeprofError(f"rtol must be a finite number >= 0, got {rtol}")
+        _check_device(device)
         if write_baseline:
             episodes = 20 if episodes is None else episodes
             seed = 0 if seed is None else seed
-            if episodes < 1:
-                raise SpikeprofError(f"episodes must be positive, got {episodes}")
-            if seed < 0:
-                raise SpikeprofError(f"--seed must be a non-negative integer, got {seed}")
+            check_positive("episodes", episodes)
+            check_seed(seed, "--seed")
             if not baseline.expanduser().resolve().parent.is_dir():
                 raise SpikeprofError(
                     f"output folder does not exist: {baseline.expanduser().resolve().parent}"

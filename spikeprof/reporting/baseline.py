@@ -3,11 +3,13 @@
 A baseline (JSON, written atomically) records how it was profiled (seed, episodes, scenario
 override, energy table) and, per model, the values the gate watches:
 
-* global: ``density_mean``, ``density_max``, ``energy_pj`` (layerwise), ``energy_pj_paper``;
-* per layer: ``density`` (spiking layers) and ``energy_pj`` (every layer);
+* global: the ``summary.csv`` columns marked ``gated`` in ``spikeprof.reporting.columns``
+  (``density_mean``, ``density_max``, ``energy_pj`` (layerwise), ``energy_pj_paper``);
+* per layer: the gated ``layers.csv`` columns (``density`` of spiking layers, ``energy_pj`` of
+  every layer); a value that does not apply (an empty cell) is not recorded;
 * the unclassified ops (op names) the profiler reported.
 
-All per decision (see ``spikeprof.reporting.report``). A value passes when
+All per decision, energies in pJ (see ``spikeprof.reporting.columns``). A value passes when
 ``|now - baseline| <= rtol * |baseline|`` (so a baseline of 0 must stay exactly 0).
 """
 
@@ -21,14 +23,17 @@ from pathlib import Path
 from typing import Any
 
 from spikeprof.errors import SpikeprofError
+from spikeprof.files import atomic_write_text, json_text
 from spikeprof.profiler import energy
-from spikeprof.reporting.report import atomic_write_text, json_text, layer_rows, summary_rows
+from spikeprof.reporting import columns
 from spikeprof.reporting.rollouts import RolloutProfile
+from spikeprof.reporting.tables import layer_rows, summary_rows
 
 FORMAT = "spikeprof-baseline"
 FORMAT_VERSION = 1
-GLOBAL_METRICS = ("density_mean", "density_max", "energy_pj", "energy_pj_paper")
-LAYER_METRICS = ("density", "energy_pj")
+#: The watched values, from the column registry (their order is the order written in the file).
+GLOBAL_METRICS = columns.SUMMARY_GATED
+LAYER_METRICS = columns.LAYER_GATED
 
 
 @dataclass(frozen=True)

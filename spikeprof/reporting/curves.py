@@ -31,13 +31,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from spikeprof.errors import SpikeprofError, check_positive
-from spikeprof.reporting.report import _figure, _save, atomic_write, atomic_write_text, csv_text
-from spikeprof.rl.dqn import EVAL_COLUMNS
+from spikeprof.errors import SpikeprofError, check_positive, check_seed
+from spikeprof.files import atomic_write, atomic_write_text, csv_text
+from spikeprof.reporting.figures import Target, new_figure, save_png
 
 CURVE_COLUMNS = ("run", "variant", "step", "return_mean", "return_std", "crash_per_episode", "crash_per_step",
                  "speed_mean", "density_mean")
+# The eval.csv columns read here (the trainer writes more); named here, not imported from the
+# trainer, so reading curves does not depend on (or import) the training code.
 _EVAL_FLOATS = ("return_mean", "return_std", "crash_per_episode", "crash_per_step", "speed_mean")
+_EVAL_READ = ("step", *_EVAL_FLOATS)
 _CHECKPOINT_NAME = re.compile(r"step_(\d+)\.pt")
 #: Variants drawn dashed in the return figure: the uni-modal Nature-DQN baselines of MM-DQN.
 _BASELINE_VARIANTS = ("dqn-4frame", "dqn-1frame")
@@ -97,10 +100,10 @@ def read_run(folder: Path) -> RunCurves:
 def _read_evals(path: Path) -> dict[int, dict[str, float]]:
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
-        absent = [c for c in ("step", *_EVAL_FLOATS) if c not in (reader.fieldnames or ())]
+        absent = [c for c in _EVAL_READ if c not in (reader.fieldnames or ())]
         if absent:
             raise SpikeprofError(f"{path} lacks the eval.csv columns {', '.join(absent)} "
-                                 f"(expected {', '.join(EVAL_COLUMNS)})")
+                                 f"(curves reads {', '.join(_EVAL_READ)})")
         evals = {}
         for line, row in enumerate(reader, start=2):
             try:
@@ -162,8 +165,7 @@ def collect(folders: Sequence[Path], *, episodes: int = 3, seed: int = 0, device
             log: Callable[[str], None] | None = None) -> list[RunCurves]:
     """Read every run folder (all validated before any profiling), then measure the spiking runs' density."""
     check_positive("density-episodes", episodes)
-    if seed < 0:
-        raise SpikeprofError(f"seed must be >= 0, got {seed}")
+    check_seed(seed, "seed")
     if not folders:
         raise SpikeprofError("give at least one run folder")
     runs = [read_run(folder) for folder in folders]
@@ -179,20 +181,19 @@ def collect(folders: Sequence[Path], *, episodes: int = 3, seed: int = 0, device
 def write_curves(out: Path, runs: Sequence[RunCurves], *, density_note: str = "") -> list[Path]:
     """Write ``training_curves.csv`` and the two figures into the existing folder ``out``."""
     out = Path(out)
-    written = []
-    atomic_write_text(out / "training_curves.csv", csv_text(curve_rows(runs), CURVE_COLUMNS))
-    written.append(out / "training_curves.csv")
-    atomic_write(out / "training_return.png", lambda tmp: plot_training_return(tmp, runs))
-    written.append(out / "training_return.png")
-    atomic_write(out / "training_density.png", lambda tmp: plot_training_density(tmp, runs, density_note))
-    written.append(out / "training_density.png")
-    return written
+    return [
+        atomic_write_text(out / "training_curves.csv", csv_text(curve_rows(runs), CURVE_COLUMNS)),
+        atomic_write(out / "training_return.png", lambda handle: plot_training_return(handle, runs)),
+        atomic_write(
+            out / "training_density.png", lambda handle: plot_training_density(handle, runs, density_note)
+        ),
+    ]
 
 
 # -- figures ----------------------------------------------------------------------------------
 
 
-# The figure helpers are report.py's, so every spikeprof PNG has the same size, dpi and metadata.
+# The figure helpers are figures.py's, so every spikeprof PNG has the same dpi and metadata.
 
 
 def _step_axis(ax) -> None:
@@ -206,9 +207,9 @@ def _scenarios(runs: Sequence[RunCurves]) -> str:
     return ", ".join(dict.fromkeys(run.scenario for run in runs))
 
 
-def plot_training_return(path: Path, runs: Sequence[RunCurves]) -> None:
+def plot_training_return(target: Target, runs: Sequence[RunCurves]) -> None:
     """Three panels vs env step: eval return (mean line, +-1 std band), crashes per decision step, speed."""
-    plt, fig = _figure(13.5, 4.2)
+    plt, fig = new_figure(13.5, 4.2)
     axes = fig.subplots(1, 3)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     panels = (
@@ -242,12 +243,12 @@ def plot_training_return(path: Path, runs: Sequence[RunCurves]) -> None:
     fig.suptitle(f"Greedy evaluations during training ({_scenarios(runs)})", fontsize=11)
     rows = math.ceil(len(runs) / 4)
     fig.tight_layout(rect=(0, 0.04 + 0.05 * rows, 1, 1))
-    _save(plt, fig, path)
+    save_png(fig, target)
 
 
-def plot_training_density(path: Path, runs: Sequence[RunCurves], note: str = "") -> None:
+def plot_training_density(target: Target, runs: Sequence[RunCurves], note: str = "") -> None:
     """Global spike density (%) of each spiking run's checkpoints vs env step."""
-    plt, fig = _figure(7.0, 4.4)
+    plt, fig = new_figure(7.0, 4.4)
     ax = fig.subplots()
     spiking = [run for run in runs if run.spiking]
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -270,4 +271,4 @@ def plot_training_density(path: Path, runs: Sequence[RunCurves], note: str = "")
     if note:
         fig.text(0.5, 0.01, note, ha="center", va="bottom", fontsize=8, color="0.3")
     fig.tight_layout(rect=(0, 0.04 if note else 0, 1, 1))
-    _save(plt, fig, path)
+    save_png(fig, target)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from spikeprof import checkpoint
@@ -90,7 +91,7 @@ def test_writes_both_figures_atomically(curves_out) -> None:
         (["{missing}"], "run folder not found"),
         (["{ttsa}", "--density-episodes", "0"], "density-episodes must be positive, got 0"),
         (["{ttsa}", "--density-episodes", "-2"], "density-episodes must be positive, got -2"),
-        (["{ttsa}", "--seed", "-1"], "seed must be >= 0, got -1"),
+        (["{ttsa}", "--seed", "-1"], "--seed must be a non-negative integer, got -1"),
         (["{ttsa}", "{ttsa}"], "run folders must have distinct names; repeated: ttsa-run"),
         (["{ttsa}", "--device", "tpu"], "unknown device 'tpu'"),
     ],
@@ -124,3 +125,11 @@ def test_out_whose_parent_is_missing_or_that_is_a_file_is_refused(trained, tmp_p
         result = runner.invoke(app, ["curves", str(trained[0]), "--out", str(out)])
         assert result.exit_code == 2 and message in result.output
         assert "Traceback" not in result.output
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+def test_device_cuda_without_cuda_is_refused_before_reading_the_runs(tmp_path) -> None:
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["curves", str(tmp_path / "nope"), "--out", str(out), "--device", "cuda"])
+    assert result.exit_code == 2 and "CUDA is not available" in result.output
+    assert result.output.count("Error:") == 1 and not out.exists()

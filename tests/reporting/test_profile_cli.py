@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 import spikeprof
 from spikeprof import checkpoint, nets
 from spikeprof.cli import app
-from spikeprof.reporting import report
+from spikeprof.reporting import columns
 
 runner = CliRunner()
 
@@ -30,6 +30,11 @@ def checkpoints(tmp_path_factory):
         paths[variant] = checkpoint.save(
             folder / f"{variant}.pt", model, scenario="highway", preset="cpu", meta={"steps": 0, "seed": 0}
         )
+    # The same untrained ANN, recorded as trained on the roundabout (both scenarios share the space).
+    model, _ = checkpoint.load(paths["ann"])
+    paths["ann_roundabout"] = checkpoint.save(
+        folder / "ann-roundabout.pt", model, scenario="roundabout", preset="cpu", meta={"steps": 0, "seed": 0}
+    )
     return paths
 
 
@@ -64,8 +69,15 @@ def test_profile_writes_every_report_and_the_same_seed_gives_identical_csvs(tmp_
 
     layers = read_rows(tmp_path / "a" / "layers.csv")
     summary = {row["model"]: row for row in read_rows(tmp_path / "a" / "summary.csv")}
-    assert list(layers[0]) == list(report.LAYER_COLUMNS)
-    assert list(read_rows(tmp_path / "a" / "timesteps.csv")[0]) == list(report.TIMESTEP_COLUMNS)
+    assert list(layers[0]) == list(columns.LAYER_COLUMNS)
+    assert list(read_rows(tmp_path / "a" / "timesteps.csv")[0]) == list(columns.TIMESTEP_COLUMNS)
+    assert list(read_rows(tmp_path / "a" / "summary.csv")[0]) == list(columns.SUMMARY_COLUMNS)
+    markdown = (tmp_path / "a" / "report.md").read_text().splitlines()
+    headers = [line for line in markdown if line.startswith("| model |")]
+    assert headers == [
+        "| " + " | ".join(columns.SUMMARY_MARKDOWN) + " |",
+        "| " + " | ".join(columns.LAYER_MARKDOWN) + " |",
+    ]
     assert set(summary) == {"ann", "ssa", "ttsa"} and float(summary["ann"]["energy_vs_ann"]) == 1.0
     for model, row in summary.items():
         # Per-decision layer energies add up to the model's energy; ACs only where spikes flow.
@@ -207,3 +219,32 @@ def test_shipped_gate_passes_on_a_shipped_model_and_fails_when_its_threshold_cha
     moved = runner.invoke(app, ["check", str(changed), "--baseline", str(baseline)])
     assert moved.exit_code == 1, moved.output
     assert any(line.split()[:1] == ["ssa-highway"] for line in moved.stdout.splitlines()[3:])
+
+
+def test_profile_uses_each_checkpoints_own_scenario_and_warns_on_another(tmp_path, checkpoints):
+    # Without --env: the checkpoint's own scenario (roundabout here), and no warning.
+    args = [str(checkpoints["ann_roundabout"]), "--episodes", "1"]
+    own = runner.invoke(app, ["profile", *args, "--out", str(tmp_path / "own")])
+    assert own.exit_code == 0, own.output
+    assert [row["scenario"] for row in read_rows(tmp_path / "own" / "summary.csv")] == ["roundabout"]
+    assert "warning:" not in own.stderr
+    # --env roundabout: the highway checkpoint gets one one-line warning, the roundabout one none.
+    args = [str(checkpoints["ann"]), str(checkpoints["ann_roundabout"]), "--env", "roundabout"]
+    other = runner.invoke(app, ["profile", *args, "--episodes", "1", "--out", str(tmp_path / "other")])
+    assert other.exit_code == 0, other.output
+    warnings = [line for line in other.stderr.splitlines() if "warning" in line]
+    assert warnings == ["warning: ann.pt was trained on highway; profiling it on roundabout"]
+    scenarios = [row["scenario"] for row in read_rows(tmp_path / "other" / "summary.csv")]
+    assert scenarios == ["roundabout", "roundabout"]
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+@pytest.mark.parametrize("command", ["profile", "check"])
+def test_device_cuda_without_cuda_is_one_line_and_exit_2(tmp_path, checkpoints, command):
+    target = {"profile": ["--out", str(tmp_path / "r")], "check": ["--baseline", str(tmp_path / "b.json")]}
+    extra = target[command]
+    result = runner.invoke(app, [command, str(checkpoints["ann"]), *extra, "--device", "cuda"])
+    assert result.exit_code == 2, result.output
+    assert result.stderr.startswith("Error: ") and result.stderr.count("\n") == 1
+    assert "CUDA is not available" in result.stderr
+    assert "profiling" not in result.output and not (tmp_path / "r").exists()

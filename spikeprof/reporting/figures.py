@@ -1,0 +1,163 @@
+"""The profile report's figures (PNG), and the figure helpers every spikeprof PNG is drawn with.
+
+* ``density_per_layer.png``: per-layer output spike density (%), +1 and -1 spikes stacked;
+* ``energy_per_decision.png``: compute energy per decision (µJ), MAC / AC / other parts stacked;
+* ``density_over_time.png``: spike density (%) of each spiking layer at each time step t.
+
+A plot writes to ``target``: a path or a binary file handle (``spikeprof.files.atomic_write``
+passes one). :func:`new_figure` and :func:`save_png` fix the size in pixels (110 dpi) and drop
+the PNG's ``Software`` tag, so the same numbers give the same image bytes on every run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import IO, Any
+
+from spikeprof.profiler import energy
+from spikeprof.reporting.rollouts import RolloutProfile
+from spikeprof.reporting.tables import summary_rows
+
+#: Where a figure goes: a file path or an open binary handle.
+Target = Path | IO[bytes]
+
+
+def new_figure(width: float, height: float) -> tuple[Any, Any]:
+    """``(pyplot, figure)`` of ``width`` x ``height`` inches at 110 dpi, on the Agg (file-only) backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt, plt.figure(figsize=(width, height), dpi=110)
+
+
+def save_png(fig: Any, target: Target) -> None:
+    """Write ``fig`` as PNG to ``target`` and close it (pyplot keeps every open figure alive)."""
+    import matplotlib.pyplot as plt
+
+    fig.savefig(target, format="png", metadata={"Software": None})
+    plt.close(fig)
+
+
+def _spiking(runs: Sequence[RolloutProfile]) -> list[RolloutProfile]:
+    return [run for run in runs if run.result.neuron_layers]
+
+
+def _no_data(fig, target: Target, title: str) -> None:
+    fig.suptitle(title)
+    fig.text(0.5, 0.5, "no spiking neurons in the profiled models", ha="center", va="center")
+    save_png(fig, target)
+
+
+def plot_density_per_layer(target: Target, runs: Sequence[RolloutProfile], table: energy.EnergyTable) -> None:
+    """Per-layer output spike density, one panel per spiking model side by side (+1 and -1 stacked)."""
+    spiking = _spiking(runs)
+    title = "Spike density per layer (non-zero outputs, % of neuron outputs)"
+    height = 1.4 + 0.28 * max((len(r.result.neuron_layers) for r in spiking), default=4)
+    _, fig = new_figure(5.2 * max(len(spiking), 1) + 1.5, height)
+    if not spiking:
+        return _no_data(fig, target, title)
+    axes = fig.subplots(1, len(spiking), squeeze=False, sharex=True)[0]
+    top = max(max(lay.density for lay in r.result.neuron_layers) for r in spiking)
+    for ax, run in zip(axes, spiking, strict=True):
+        layers = run.result.neuron_layers
+        y = range(len(layers))
+        pos = [100 * lay.pos_rate for lay in layers]
+        neg = [100 * lay.neg_rate for lay in layers]
+        ax.barh(y, pos, color="#3b75af", label="+1 spikes")
+        ax.barh(y, neg, left=pos, color="#e08a2c", label="-1 spikes")
+        for i, lay in enumerate(layers):
+            ax.text(100 * lay.density, i, f" {100 * lay.density:.2f}", va="center", fontsize=7)
+        ax.set_yticks(list(y), [lay.name for lay in layers], fontsize=7)
+        ax.invert_yaxis()
+        ax.set_xlim(0, max(100 * top * 1.25, 1.0))
+        ax.set_xlabel("spike density (%)")
+        ax.set_title(f"{run.name} ({run.variant}), mean {100 * run.result.density:.2f} %", fontsize=9)
+        ax.grid(axis="x", alpha=0.3)
+    axes[0].legend(loc="lower right", fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    save_png(fig, target)
+
+
+def plot_energy_per_decision(
+    target: Target, runs: Sequence[RolloutProfile], table: energy.EnergyTable
+) -> None:
+    """Energy per decision per model: MAC, AC and other-arithmetic parts stacked; paper estimate marked."""
+    rows = summary_rows(runs, table)
+    _, fig = new_figure(max(4.5, 1.6 * len(rows) + 2.5) + 2.6, 4.2)
+    ax = fig.add_subplot()
+    x = range(len(rows))
+    mac = [row["energy_mac_pj"] / 1e6 for row in rows]
+    ac = [row["energy_ac_pj"] / 1e6 for row in rows]
+    other = [row["energy_other_pj"] / 1e6 for row in rows]
+    ax.bar(x, mac, color="#3b75af", label=f"MACs x {table.e_mac:g} pJ")
+    ax.bar(x, ac, bottom=mac, color="#e08a2c", label=f"ACs x {table.e_ac:g} pJ")
+    ax.bar(
+        x,
+        other,
+        bottom=[m + a for m, a in zip(mac, ac, strict=True)],
+        color="#8c8c8c",
+        label="norm, softmax, scale, membrane, elementwise",
+    )
+    ax.scatter(
+        x,
+        [row["energy_pj_paper"] / 1e6 for row in rows],
+        marker="D",
+        color="black",
+        zorder=3,
+        label="paper formula (appendix)",
+    )
+    for i, row in enumerate(rows):
+        ax.text(
+            i, row["energy_pj"] / 1e6, f"{row['energy_pj'] / 1e6:.3g}", ha="center", va="bottom", fontsize=8
+        )
+    ax.set_xticks(list(x), [f"{row['model']}\n({row['variant']})" for row in rows], fontsize=8)
+    ax.set_ylabel("energy per decision (µJ)")
+    ax.set_title(f"Energy per decision, compute only ({table.name} table, 45 nm)", fontsize=10)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    save_png(fig, target)
+
+
+def plot_density_over_time(target: Target, runs: Sequence[RolloutProfile], table: energy.EnergyTable) -> None:
+    """Spike density of every spiking layer at every time step t, a heatmap per spiking model."""
+    spiking = _spiking(runs)
+    title = "Spike density over the T time steps (% of neuron outputs)"
+    height = 1.6 + 0.28 * max((len(r.result.neuron_layers) for r in spiking), default=4)
+    _, fig = new_figure(4.8 * max(len(spiking), 1) + 1.5, height)
+    if not spiking:
+        return _no_data(fig, target, title)
+    axes = fig.subplots(1, len(spiking), squeeze=False)[0]
+    for ax, run in zip(axes, spiking, strict=True):
+        layers = run.result.neuron_layers
+        steps = max(len(lay.steps) for lay in layers)
+        grid = [
+            [100 * s.density for s in lay.steps] + [math.nan] * (steps - len(lay.steps)) for lay in layers
+        ]
+        image = ax.imshow(grid, aspect="auto", cmap="viridis", vmin=0)
+        bright = 0.6 * max((v for row in grid for v in row if not math.isnan(v)), default=0.0)
+        for i, values in enumerate(grid):
+            for t, v in enumerate(values):
+                if not math.isnan(v):
+                    ax.text(
+                        t,
+                        i,
+                        f"{v:.1f}",
+                        ha="center",
+                        va="center",
+                        fontsize=6,
+                        color="black" if v > bright else "white",
+                    )
+        ax.set_yticks(range(len(layers)), [lay.name for lay in layers], fontsize=7)
+        ax.set_xticks(range(steps))
+        ax.set_xlabel("time step t")
+        ax.set_title(f"{run.name} ({run.variant})", fontsize=9)
+        fig.colorbar(image, ax=ax, label="density (%)")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    save_png(fig, target)

@@ -1,0 +1,79 @@
+"""The column registry: the CSVs, report.md and the `check` gate all read their columns from it."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import pytest
+import torch
+
+import spikeprof
+from spikeprof import nets
+from spikeprof.profiler import energy
+from spikeprof.reporting import baseline, columns
+from spikeprof.reporting.rollouts import profile_rollouts
+from spikeprof.reporting.tables import layer_rows, summary_rows, timestep_rows
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """One untrained ssa model profiled over one (short) roundabout episode."""
+    space = spikeprof.make_env("roundabout", preset="cpu", seed=0).observation_space
+    torch.manual_seed(0)
+    model = nets.build("ssa", space)
+    return [profile_rollouts(model, name="ssa", scenario="roundabout", preset="cpu", episodes=1, seed=1)]
+
+
+def test_every_table_declares_each_column_once_with_a_doc():
+    for table in (columns.LAYER, columns.TIMESTEP, columns.SUMMARY):
+        names = columns.names(table)
+        assert len(set(names)) == len(names)
+        assert all(column.doc for column in table)
+    assert not columns.gated(columns.TIMESTEP)  # the gate does not watch single time steps
+
+
+def test_the_gate_watches_the_gated_columns_of_the_csvs():
+    assert baseline.GLOBAL_METRICS == columns.SUMMARY_GATED == ("density_mean", "density_max", "energy_pj",
+                                                                "energy_pj_paper")
+    assert baseline.LAYER_METRICS == columns.LAYER_GATED == ("density", "energy_pj")
+    assert set(baseline.GLOBAL_METRICS) <= set(columns.SUMMARY_COLUMNS)
+    assert set(baseline.LAYER_METRICS) <= set(columns.LAYER_COLUMNS)
+
+
+def test_rows_have_exactly_the_registry_columns(runs):
+    table = energy.get_table("fp32")
+    assert all(list(row) == list(columns.LAYER_COLUMNS) for row in layer_rows(runs, table))
+    assert all(list(row) == list(columns.TIMESTEP_COLUMNS) for row in timestep_rows(runs))
+    assert all(list(row) == list(columns.SUMMARY_COLUMNS) for row in summary_rows(runs, table))
+
+
+def _moved(path, document, keys, metric):
+    """Write a copy of ``document`` with one watched value changed by +50% (+1, so a 0 moves too)."""
+    values = copy.deepcopy(document)["models"]["ssa"]
+    document = {**document, "models": {"ssa": values}}
+    for key in keys:
+        values = values[key]
+    values[metric] = values[metric] * 1.5 + 1.0
+    path.write_text(json.dumps(document))
+    return baseline.read_baseline(path)
+
+
+def test_a_value_moved_in_any_gated_column_fails_compare(tmp_path, runs):
+    path = tmp_path / "baseline.json"
+    baseline.write_baseline(path, runs, energy.get_table("fp32"), seed=1, episodes=1, env="roundabout")
+    assert baseline.compare(baseline.read_baseline(path), runs, 0.0) == []
+    document = json.loads(path.read_text())
+    model = document["models"]["ssa"]
+    assert list(model["global"]) == list(columns.SUMMARY_GATED)
+    assert all(set(metrics) <= set(columns.LAYER_GATED) for metrics in model["layers"].values())
+
+    for metric in columns.SUMMARY_GATED:
+        base = _moved(tmp_path / "moved.json", document, ("global",), metric)
+        changes = baseline.compare(base, runs, 0.05)
+        assert [(c.model, c.layer, c.metric) for c in changes] == [("ssa", "", metric)]
+    for metric in columns.LAYER_GATED:
+        layer = next(name for name, metrics in model["layers"].items() if metric in metrics)
+        base = _moved(tmp_path / "moved.json", document, ("layers", layer), metric)
+        changes = baseline.compare(base, runs, 0.05)
+        assert [(c.model, c.layer, c.metric) for c in changes] == [("ssa", layer, metric)]
