@@ -20,14 +20,13 @@ def show_obs(
 ) -> None:
     """Write one PNG with the BEV image, the LiDAR pseudo-image and the ego heading/speed."""
     with user_errors():
-        from spikeprof.errors import SpikeprofError, check_choice, check_positive
+        from spikeprof.errors import SpikeprofError, check_choice, check_positive, check_seed
         from spikeprof.sim.presets import PRESETS, SCENARIOS
 
         check_choice("scenario", env, SCENARIOS)
         check_choice("preset", preset, PRESETS)
         check_positive("--steps", steps)
-        if seed < 0:
-            raise SpikeprofError(f"--seed must be a non-negative integer, got {seed}")
+        check_seed(seed, "--seed")
         if out.suffix.lower() != ".png":
             raise SpikeprofError(f"--out must name a .png file, got {out}")
         check_out_file(out)

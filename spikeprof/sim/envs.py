@@ -29,7 +29,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from spikeprof.errors import SpikeprofError, check_choice
+from spikeprof.errors import SpikeprofError, check_choice, check_seed
 from spikeprof.sim.lidar_raster import LidarGeometry, lidar_image
 from spikeprof.sim.presets import PRESETS, SCENARIOS, Preset, get_preset
 
@@ -191,8 +191,8 @@ def make_env(
     check_choice("scenario", scenario, SCENARIOS)
     settings = get_preset(preset)
     modalities = _check_modalities(modalities)
-    if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0):
-        raise SpikeprofError(f"seed must be a non-negative integer, got {seed!r}")
+    if seed is not None:
+        seed = check_seed(seed)
 
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # offscreen rendering, no display needed
     # Otherwise pygame installs SIGINT/SIGTERM handlers that swallow a plain `kill` and Ctrl-C.
@@ -213,5 +213,5 @@ def make_env(
     # "action" is left to the environment's default: DiscreteMetaAction (roundabout: speeds 0/8/16).
     env = _env_class(sim.env_id)(config=config)
     return MultiModalObservation(
-        env, scenario, settings, modalities, seed=None if seed is None else int(seed)
+        env, scenario, settings, modalities, seed=seed
     )

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from spikeprof.errors import SpikeprofError, check_positive
+from spikeprof.errors import check_positive, check_seed
+from spikeprof.files import atomic_write
 from spikeprof.sim.presets import get_preset
 
 
@@ -21,8 +20,7 @@ def snapshot(scenario: str, preset: str, seed: int, steps: int) -> tuple[dict[st
     from spikeprof.sim.envs import make_env
 
     check_positive("steps", steps)
-    if seed < 0:
-        raise SpikeprofError(f"seed must be a non-negative integer, got {seed}")
+    check_seed(seed)
     env = make_env(scenario, preset, seed=seed)
     try:
         obs, info = env.reset()
@@ -94,13 +92,4 @@ def plot_observation(
     )
     fig.tight_layout()
 
-    out = Path(out)
-    fd, tmp = tempfile.mkstemp(prefix=".show-obs-", suffix=".png", dir=out.resolve().parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            fig.savefig(handle, format="png")
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return out
+    return atomic_write(out, lambda handle: fig.savefig(handle, format="png"))

@@ -6,8 +6,8 @@ Two presets exist, documented side by side in the README:
   published code): highway-v0 with 50-step episodes, 50 vehicles, 15 Hz; roundabout-v0 with
   11-step episodes; BEV 128x128 at 2 px/m; LiDAR 800 cells, 60 m range, 0.5 m voxels cropped
   to 150x150; v_max 30 m/s (highway) and 16 m/s (roundabout).
-- ``cpu``: a reduced configuration so that a full training run fits on a 2-core machine. Every
-  difference from ``paper`` is listed, with its reason, in :data:`CPU_DIFFERENCES`.
+- ``cpu``: a reduced configuration so that a full training run fits on a 2-core machine; every
+  difference from ``paper`` is commented, with its reason, next to :data:`CPU`.
 
 Units: metres, seconds, m/s, pixels; ``duration`` is in policy steps (seconds at 1 Hz).
 """
@@ -149,25 +149,10 @@ CPU = Preset(
     lidar_integer_grid=True,
 )
 
-#: (what differs in ``cpu`` from ``paper``, why) - one line each, for the README.
-CPU_DIFFERENCES: tuple[tuple[str, str], ...] = (
-    (
-        "highway: highway-fast-v0 simulation (5 Hz, 3 lanes, 20 vehicles, ego-only collision checks)",
-        "highway-v0 runs ~2 steps/s here (50 vehicles at 15 Hz dominate); the fast variant ~10x more",
-    ),
-    (
-        "highway: 30-step episodes instead of 50",
-        "highway-fast-v0's own duration; each (evaluation) episode costs 40% fewer steps",
-    ),
-    (
-        "BEV 64x64 at 1 px/m instead of 128x128 at 2 px/m",
-        "same 64 m field of view at 1/4 of the pixels: the conv stack costs ~4x less per frame",
-    ),
-    (
-        "LiDAR image 75x75 at 1.0 m voxels instead of 150x150 at 0.5 m",
-        "same 75 m field of view at 1/4 of the pixels; a vehicle (5 x 2 m) still covers ~10 cells",
-    ),
-)
+# Why ``cpu`` differs (the README's preset table says the same for users): highway-v0 runs ~2 steps/s
+# here (50 vehicles at 15 Hz dominate), highway-fast-v0 ~10x more, and its own episodes are 30 steps;
+# BEV 64x64 at 1 px/m and LiDAR 75x75 at 1 m keep the same field of view at 1/4 of the pixels (a
+# vehicle, 5 x 2 m, still covers ~10 LiDAR cells), so the conv stacks cost ~4x less per frame.
 # Kept equal on purpose: roundabout simulation, LiDAR range, sample step (same decay per metre),
 # v_max, integer grid, and the 800 LiDAR cells: measured on the 2-core machine, highway-env's
 # LiDAR trace takes ~5.4 ms of a ~44 ms highway-fast-v0 step at 800 cells and ~1.8 ms at 200,
