@@ -12,50 +12,28 @@ Timings are wall-clock medians per frame; on a shared machine they are noisy.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sim"))
+
+from test_lidar_raster import loop_reference  # noqa: E402  (the one plain-loop reference)
+
 from spikeprof.sim.envs import make_env  # noqa: E402
-from spikeprof.sim.lidar_raster import DECAY, LidarGeometry, grid_to_rgb, lidar_image  # noqa: E402
+from spikeprof.sim.lidar_raster import LidarGeometry, grid_to_rgb, lidar_image  # noqa: E402
 from spikeprof.sim.presets import PRESETS, SCENARIOS, get_preset  # noqa: E402
 
 
 def loop_image(scan: np.ndarray, ego_speed: float, heading: float, g: LidarGeometry) -> np.ndarray:
-    """Appendix B as plain Python loops over rays, samples and footprint cells."""
-    n = len(scan)
-    grid = np.zeros((g.crop, g.crop))
-    for i in range(n):
-        r, v = float(scan[i][0]), float(scan[i][1])
-        if r >= 1.0:
-            continue
-        phi = i * (2 * math.pi / n)
-        k = 0
-        while r * g.max_range + k * g.sample_step <= g.max_range + 1e-9:
-            d = r * g.max_range + k * g.sample_step
-            col = math.floor(d * math.cos(phi) / g.voxel + g.crop / 2)
-            row = math.floor(d * math.sin(phi) / g.voxel + g.crop / 2)
-            if 0 <= row < g.crop and 0 <= col < g.crop:
-                grid[row, col] = max(grid[row, col], DECAY**k * (v * g.max_range + ego_speed))
-            k += 1
-    cos_h, sin_h = math.cos(heading), math.sin(heading)
-    for row in range(g.crop):
-        for col in range(g.crop):
-            x = (col + 0.5 - g.crop / 2) * g.voxel
-            y = (row + 0.5 - g.crop / 2) * g.voxel
-            if (
-                abs(cos_h * x + sin_h * y) <= g.ego_length / 2 + 1e-9
-                and abs(-sin_h * x + cos_h * y) <= g.ego_width / 2 + 1e-9
-            ):
-                grid[row, col] = ego_speed
-    if g.integer_grid:
-        grid = np.trunc(grid)
-    return grid_to_rgb(grid, g.v_max)
+    """Appendix B as plain Python loops: the tests' reference implementation, then the colour map."""
+    return grid_to_rgb(loop_reference(scan, ego_speed, heading, g), g.v_max)
 
 
 def collect(
