@@ -30,6 +30,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from spikeprof.sim.actions import NUM_ACTIONS
+
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 
@@ -64,7 +66,7 @@ def time_env(variant: str, steps: int, seed: int = 0) -> dict[str, float]:
     spent["observe"] = 0.0
     t0 = time.perf_counter()
     for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(int(rng.integers(5)))
+        _, _, terminated, truncated, _ = env.step(int(rng.integers(NUM_ACTIONS)))
         if terminated or truncated:
             env.reset()
     total = time.perf_counter() - t0
@@ -94,7 +96,7 @@ def time_learner(variant: str, batch_size: int, repeats: int, threads: int) -> d
         return {k: rng.integers(0, 256, (n, *space[k].shape), dtype=np.uint8) for k in space}
 
     batch = batch_to_torch({"obs": random_obs(batch_size), "next_obs": random_obs(batch_size),
-                            "actions": rng.integers(0, 5, batch_size),
+                            "actions": rng.integers(0, NUM_ACTIONS, batch_size),
                             "rewards": rng.random(batch_size, dtype=np.float32),
                             "terminated": np.zeros(batch_size, bool)}, torch.device("cpu"))
 
@@ -123,12 +125,13 @@ def time_learner(variant: str, batch_size: int, repeats: int, threads: int) -> d
 def time_loop(variant: str, steps: int) -> dict[str, float]:
     """A real overlapped training run of ``steps`` cpu-preset steps (updates from the first step)."""
     from spikeprof.rl import dqn
+    from spikeprof.rl.run_folder import prepare_run
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        spec = dqn.prepare_run(out, variant=variant, scenario="highway", preset="cpu", seed=0, resume=False,
-                               force=False, steps=steps, learning_starts=0, eval_every=10 * steps,
-                               checkpoint_every=10 * steps, eval_episodes=1)
+        spec = prepare_run(out, variant=variant, scenario="highway", preset="cpu", seed=0, resume=False,
+                           force=False, steps=steps, learning_starts=0, eval_every=10 * steps,
+                           checkpoint_every=10 * steps, eval_episodes=1)
         dqn.train(spec, out, device="cpu", quiet=True, log=lambda _: None)
         with open(out / "train.csv", newline="") as f:
             rows = list(csv.DictReader(f))
@@ -140,7 +143,7 @@ def time_loop(variant: str, steps: int) -> dict[str, float]:
 
 
 def main() -> None:
-    from spikeprof.rl.dqn import get_config
+    from spikeprof.rl.config import get_config
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", nargs="+", default=["ann", "ssa", "ttsa", "dqn-4frame", "dqn-1frame"])

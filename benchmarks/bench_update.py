@@ -39,6 +39,7 @@ import torch  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
 from spikeprof.nets import build  # noqa: E402
+from spikeprof.sim.actions import NUM_ACTIONS  # noqa: E402
 
 SHAPES = {"paper": ((1, 128, 128), (3, 150, 150)), "cpu": ((1, 64, 64), (3, 75, 75))}
 
@@ -72,7 +73,7 @@ def time_update(spec: str, preset: str, batch: int, repeats: int) -> float:
         }
 
     obs, next_obs = images(), images()
-    actions = torch.randint(0, 5, (batch,), generator=gen)
+    actions = torch.randint(0, NUM_ACTIONS, (batch,), generator=gen)
     rewards = torch.rand(batch, generator=gen)
 
     def update() -> None:

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
 from spikeprof.cli._common import check_out_file, user_errors
-from spikeprof.errors import SpikeprofError
+from spikeprof.cli.options import dataclass_options
+from spikeprof.errors import SpikeprofError, check_seed
+from spikeprof.rl.config import DQN_PRESETS, DQNConfig
 
 POLICIES = ("greedy", "idle", "random")
 EPISODE_COLUMNS = ("episode", "seed", "return", "length", "crashed", "crashes", "mean_speed")
@@ -19,44 +22,40 @@ def register(app: typer.Typer) -> None:
     app.command()(evaluate)
 
 
+# Extra names of DQNConfig options: ``--steps`` (the README's name of --total-timesteps) and
+# ``--workers/--no-workers`` (the older name of --async-envs/--no-async-envs).
+CONFIG_ALIASES = {"total_timesteps": ("--steps",), "async_envs": ("--workers/--no-workers",)}
+
+
+@dataclass_options(DQNConfig, DQN_PRESETS, CONFIG_ALIASES)
 def train(
     out: Path = typer.Option(..., "--out", help="Run folder (created; refused if it holds a run)."),
     variant: str | None = typer.Option(None, help="ann | ssa | ttsa | dqn-4frame | dqn-1frame (new runs)."),
     env: str | None = typer.Option(None, help="highway | roundabout (default: highway)"),
     preset: str | None = typer.Option(None, help="paper | cpu: simulation, images, DQN (default: cpu)"),
-    steps: int | None = typer.Option(None, help="Environment steps (default: paper 100000, cpu 20000)"),
     seed: int | None = typer.Option(None, help="Seed of the run (default: 0)"),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
     force: bool = typer.Option(False, "--force", help="Replace the run in --out."),
     device: str = typer.Option("auto", help="auto | cpu | cuda (auto: cuda when present)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar: one log line per evaluation."),
-    checkpoint_every: int | None = typer.Option(None, help="Steps between checkpoints (default: 5000)"),
-    eval_every: int | None = typer.Option(None, help="Steps between greedy evaluations (default: 5000)"),
-    eval_episodes: int | None = typer.Option(
-        None, help="Episodes per evaluation (default: paper 20, cpu 10)"
-    ),
-    batch_size: int | None = typer.Option(None, help="Replay batch size (default: paper 64, cpu 32)"),
-    learning_starts: int | None = typer.Option(None, help="Warm-up steps before learning (default: 1000)"),
-    train_frequency: int | None = typer.Option(None, help="Env steps per update (default: paper 1, cpu 4)"),
-    num_envs: int | None = typer.Option(None, help="Parallel environments (default: paper 1, cpu 2)"),
-    workers: bool | None = typer.Option(None, "--workers/--no-workers",
-                                        help="Environments in worker processes (default: --workers)"),
+    **hyper: Any,
 ) -> None:
-    """Train a DQN agent; writes config.json, model.pt, checkpoints/, train.csv and eval.csv to --out."""
+    """Train a DQN agent; writes config.json, model.pt, checkpoints/, train.csv and eval.csv to --out.
+
+    Every DQN hyperparameter has its option (default: the preset's value).
+    """
     with user_errors():
         from spikeprof.rl import dqn
         from spikeprof.rl.device import resolve_device
+        from spikeprof.rl.run_folder import prepare_run
 
-        if steps is not None and steps <= 0:
-            raise SpikeprofError(f"steps must be positive, got {steps}")
-        hyper = {"steps": steps, "checkpoint_every": checkpoint_every, "eval_every": eval_every,
-                 "eval_episodes": eval_episodes, "batch_size": batch_size, "learning_starts": learning_starts,
-                 "train_frequency": train_frequency, "num_envs": num_envs, "async_envs": workers}
+        if seed is not None:
+            check_seed(seed, "--seed")
         if not resume:
             env = env or "highway"
             preset = preset or "cpu"
-        spec = dqn.prepare_run(out, variant=variant, scenario=env, preset=preset, seed=seed, resume=resume,
-                               force=force, **hyper)
+        spec = prepare_run(out, variant=variant, scenario=env, preset=preset, seed=seed, resume=resume,
+                           force=force, **hyper)
         resolve_device(device)
         try:
             dqn.train(spec, out, resume=resume, device=device, quiet=quiet, log=typer.echo)
@@ -83,8 +82,7 @@ def evaluate(
 
         check_choice("policy", policy, POLICIES)
         check_positive("episodes", episodes)
-        if seed < 0:
-            raise SpikeprofError(f"seed must be >= 0, got {seed}")
+        check_seed(seed, "--seed")
         if out is not None:
             check_out_file(out)
         if env is not None:
@@ -141,14 +139,7 @@ def _print_episodes(rows: list[dict]) -> None:
 
 
 def _write_rows(path: Path, rows: list[dict]) -> None:
-    import csv
-    import io
-    import os
+    from spikeprof.files import atomic_write_text, csv_text
 
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, EPISODE_COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows({**r, "crashed": int(r["crashed"])} for r in rows)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(buf.getvalue())
-    os.replace(tmp, path)
+    # crashed as 0/1, as in train.csv (csv_text would write a bool as true/false).
+    atomic_write_text(path, csv_text(({**r, "crashed": int(r["crashed"])} for r in rows), EPISODE_COLUMNS))

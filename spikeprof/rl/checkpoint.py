@@ -20,7 +20,7 @@ from __future__ import annotations
 import datetime as _dt
 import os
 import pickle
-import tempfile
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -30,7 +30,9 @@ from torch import nn
 
 import spikeprof
 from spikeprof.errors import SpikeprofError
+from spikeprof.files import atomic_write
 from spikeprof.nets import build_from_config
+from spikeprof.rl.device import resolve_device
 
 FORMAT = "spikeprof-checkpoint"
 FORMAT_VERSION = 1
@@ -96,34 +98,54 @@ def save(
     path = Path(path)
     if not path.parent.is_dir():
         raise SpikeprofError(f"cannot write checkpoint {path}: folder {path.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            torch.save(payload, handle)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda handle: torch.save(payload, handle))
+
+
+# What torch's weights_only unpickler says when it meets (and refuses, before calling it) a global,
+# a constructor or a call it does not allow: the file is a pickle that would run code. Every other
+# failure means bytes that are not a (whole) torch file; torch's message then also mentions
+# "weights_only", so that word alone tells nothing.
+_REFUSED = ("unsupported global", "trying to call reduce", "can only create new object", "can only build",
+            "must be imported to load")
 
 
 def _read(path: Path, map_location: Any) -> Any:
     try:
         return torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as exc:
-        # weights_only's unpickler stops at the first non-allowed global, before calling it.
-        detail = str(exc).splitlines()[0] if str(exc) else ""
-        if "weights_only" in str(exc) or "Unsupported global" in str(exc) or "GLOBAL" in str(exc):
+        if any(marker in str(exc).lower() for marker in _REFUSED):
             raise SpikeprofError(
                 f"refusing to load {path}: it holds objects other than tensors and plain data "
                 "(a pickle that could run code); it was not executed"
             ) from None
-        raise SpikeprofError(f"{path} is not a readable checkpoint: {detail}") from None
+        raise SpikeprofError(_unreadable(path, exc)) from None
     except Exception as exc:  # torch.load fails in many ways on foreign bytes; all mean "unreadable"
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise SpikeprofError(
-            f"{path} is not a readable checkpoint (truncated or not a torch file): {first}"
-        ) from None
+        raise SpikeprofError(_unreadable(path, exc)) from None
+
+
+def _unreadable(path: Path, exc: Exception) -> str:
+    """One line saying what kind of file ``path`` is, for a ``torch.load`` that failed with ``exc``."""
+    with open(path, "rb") as handle:
+        head = handle.read(4096)
+    if head.startswith(b"PK\x03\x04"):  # a zip: torch's own container, or another archive
+        if zipfile.is_zipfile(path):
+            return f"{path} is not a torch checkpoint: a zip archive that torch did not write"
+        return f"{path} is not a readable checkpoint (truncated or damaged torch file): {_first_line(exc)}"
+    if head.startswith(b"\x80"):  # a pickle: torch's legacy format, cut short or damaged
+        return f"{path} is not a readable checkpoint (truncated or damaged pickle): {_first_line(exc)}"
+    if not head:
+        return f"{path} is not a torch checkpoint: the file is empty"
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as bad:
+        if bad.start < len(head) - 3:  # not just a multi-byte character cut by the 4 kB read
+            return f"{path} is not a torch checkpoint: unrecognised bytes"
+    return f"{path} is not a torch checkpoint: it is a text file"
+
+
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def _check_tensors(path: Path, model: nn.Module, state: Any) -> None:
@@ -144,6 +166,16 @@ def _check_tensors(path: Path, model: nn.Module, state: Any) -> None:
             )
 
 
+def _names_cuda(map_location: Any) -> bool:
+    """True when ``map_location`` is a CUDA device ("cuda", "cuda:1", torch.device("cuda"))."""
+    if not isinstance(map_location, (str, torch.device)):
+        return False  # a dict or callable: torch applies it itself
+    try:
+        return torch.device(map_location).type == "cuda"
+    except (RuntimeError, ValueError):
+        return False  # not a device name: torch.load reports it
+
+
 def load(path: str | os.PathLike, map_location: Any = "cpu") -> tuple[nn.Module, dict[str, Any]]:
     """Rebuild the network saved at ``path``; return ``(model, info)``.
 
@@ -154,6 +186,8 @@ def load(path: str | os.PathLike, map_location: Any = "cpu") -> tuple[nn.Module,
     path = Path(path)
     if not path.is_file():
         raise SpikeprofError(f"checkpoint not found: {path}")
+    if _names_cuda(map_location):
+        resolve_device("cuda")  # a one-line "CUDA is not available" instead of torch's deserialisation error
     payload = _read(path, map_location)
     if not isinstance(payload, Mapping) or payload.get("format") != FORMAT:
         raise SpikeprofError(f"{path} is not a spikeprof checkpoint (no {FORMAT!r} marker)")

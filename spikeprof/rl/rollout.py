@@ -8,8 +8,8 @@ reseeded with ``s + i``.
 
 Three policies are provided: :func:`greedy_policy` (argmax of a network's Q-values; the spiking
 nets' Bernoulli rate encoder draws from a stream seeded by the policy), :func:`idle_policy`
-(always IDLE) and :func:`random_policy` (uniform over the 5 actions). The profiler wraps these
-rollouts, so they are kept minimal: no logging, no files.
+(always IDLE) and :func:`random_policy` (uniform over the actions of :mod:`spikeprof.sim.actions`).
+The profiler wraps these rollouts, so they are kept minimal: no logging, no files.
 """
 
 from __future__ import annotations
@@ -21,9 +21,7 @@ from typing import Any
 import numpy as np
 
 from spikeprof.errors import check_positive
-
-IDLE = 1  # DiscreteMetaAction index of IDLE
-NUM_ACTIONS = 5
+from spikeprof.sim.actions import IDLE, NUM_ACTIONS
 
 Policy = Callable[[dict[str, np.ndarray]], int]
 
@@ -166,7 +164,7 @@ class GreedyPolicy:
         seed_encoders(self.model, None)
 
     def q_values(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """Q-values (5,) of one observation, float32."""
+        """Q-values ``(NUM_ACTIONS,)`` of one observation, float32."""
         import torch
 
         batch = {k: torch.from_numpy(np.asarray(obs[k]))[None].to(self.device) for k in self.input_keys}
@@ -184,7 +182,7 @@ def greedy_policy(model: Any, device: str = "cpu", seed: int = 0) -> GreedyPolic
 
 
 def idle_policy() -> Policy:
-    """Always IDLE (action 1): the baseline a learned highway policy must beat."""
+    """Always IDLE: the baseline a learned highway policy must beat."""
 
     def policy(obs: dict[str, np.ndarray]) -> int:
         return IDLE

@@ -84,7 +84,7 @@ def test_malicious_pickle_is_refused_without_running(tmp_path):
     torch.save(_Payload(str(probe)), tmp_path / "probe.pt")
     torch.load(tmp_path / "probe.pt", weights_only=False)
     assert probe.exists()
-    with pytest.raises(SpikeprofError, match="refusing to load .*could run code") as err:
+    with pytest.raises(SpikeprofError, match="refusing to load .*could run code.*it was not executed") as err:
         checkpoint.load(evil)
     assert "\n" not in str(err.value)
     assert not marker.exists()
@@ -117,14 +117,59 @@ def test_truncated_file(saved):
 def test_missing_and_foreign_files(tmp_path):
     with pytest.raises(SpikeprofError, match="checkpoint not found"):
         checkpoint.load(tmp_path / "nope.pt")
-    text = tmp_path / "notes.pt"
-    text.write_text("hello, not a checkpoint\n")
-    with pytest.raises(SpikeprofError, match="not a readable checkpoint"):
-        checkpoint.load(text)
     other = tmp_path / "other.pt"
     torch.save({"weights": torch.zeros(3)}, other)  # a torch file, but not ours
     with pytest.raises(SpikeprofError, match="not a spikeprof checkpoint"):
         checkpoint.load(other)
+
+
+def _random_bytes() -> bytes:
+    data = np.random.default_rng(0).bytes(1000)
+    assert data[:1] != b"\x80" and data[:2] != b"PK"  # neither a pickle nor a zip by chance
+    return data
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b"hello, not a checkpoint\n", "is not a torch checkpoint: it is a text file"),
+        ("variant: ttsa, caf\u00e9\n".encode(), "is not a torch checkpoint: it is a text file"),
+        (_random_bytes(), "is not a torch checkpoint: unrecognised bytes"),
+        (b"", "is not a torch checkpoint: the file is empty"),
+    ],
+    ids=["text", "utf8-text", "random-bytes", "empty"],
+)
+def test_a_file_that_is_not_a_torch_file_says_so(tmp_path, content, message):
+    path = tmp_path / "x.pt"
+    path.write_bytes(content)
+    with pytest.raises(SpikeprofError) as err:
+        checkpoint.load(path)
+    assert message in str(err.value) and "\n" not in str(err.value)
+    assert "could run code" not in str(err.value)
+
+
+def test_a_zip_that_torch_did_not_write(tmp_path):
+    path = tmp_path / "archive.pt"
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("notes.txt", "hello")
+    with pytest.raises(SpikeprofError, match="not a torch checkpoint: a zip archive that torch did not"):
+        checkpoint.load(path)
+
+
+def test_a_truncated_legacy_torch_file(tmp_path):
+    path = tmp_path / "legacy.pt"
+    torch.save({"w": torch.zeros(3)}, path, _use_new_zipfile_serialization=False)
+    path.write_bytes(path.read_bytes()[:40])
+    with pytest.raises(SpikeprofError, match="not a readable checkpoint \\(truncated or damaged pickle\\)"):
+        checkpoint.load(path)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the message of a machine without CUDA")
+@pytest.mark.parametrize("location", ["cuda", "cuda:0", torch.device("cuda")])
+def test_loading_onto_cuda_without_cuda_is_one_line(saved, location):
+    with pytest.raises(SpikeprofError, match="CUDA is not available") as err:
+        checkpoint.load(saved, map_location=location)
+    assert "\n" not in str(err.value)
 
 
 def _rewrite(path, edit) -> None:

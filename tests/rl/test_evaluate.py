@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 from spikeprof import checkpoint, nets
 from spikeprof.cli import app
 from spikeprof.rl import rollout
+from spikeprof.sim.actions import IDLE
 from spikeprof.sim.envs import make_env
 
 runner = CliRunner()
@@ -76,7 +77,7 @@ def test_idle_baseline_always_idles_and_matches_a_plain_highway_env_rollout(tmp_
         env.reset(seed=int(r["seed"]))
         total, steps, done = 0.0, 0, False
         while not done:
-            _, reward, terminated, truncated, info = env.step(rollout.IDLE)
+            _, reward, terminated, truncated, info = env.step(IDLE)
             total, steps, done = total + reward, steps + 1, terminated or truncated
         assert float(r["return"]) == pytest.approx(total)
         assert int(r["length"]) == steps and int(r["crashed"]) == int(info["crashed"])

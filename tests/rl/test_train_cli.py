@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import signal
+from pathlib import Path
 
 import pytest
 import torch
@@ -13,9 +15,12 @@ from typer.testing import CliRunner
 
 from spikeprof import checkpoint
 from spikeprof.cli import app
-from spikeprof.rl import dqn
+from spikeprof.errors import SpikeprofError
+from spikeprof.rl import dqn, run_folder
+from spikeprof.rl.config import DQNConfig
 
 runner = CliRunner()
+RUNS = Path(__file__).resolve().parents[2] / "reports" / "runs"  # run folders made by earlier versions
 # Small but real: the cpu preset's highway env, one update per 2 steps after 30, in-process envs.
 SHORT = ["--env", "highway", "--preset", "cpu", "--seed", "0", "--learning-starts", "30",
          "--train-frequency", "2", "--eval-every", "40", "--eval-episodes", "1", "--checkpoint-every", "40",
@@ -46,13 +51,13 @@ def test_short_run_writes_a_loadable_checkpoint_and_both_logs(finished_run) -> N
     assert sorted(p.name for p in (finished_run / "checkpoints").iterdir()) == [
         "step_0000040.pt", "step_0000080.pt"]
     train = rows(finished_run / "train.csv")
-    assert train and list(train[0]) == list(dqn.TRAIN_COLUMNS)
+    assert train and list(train[0]) == list(run_folder.TRAIN_COLUMNS)
     assert all(1 <= int(r["length"]) <= 30 for r in train)
     assert [int(r["step"]) for r in train] == sorted(int(r["step"]) for r in train)
     assert any(r["loss"] for r in train)  # updates ran and were logged
     evals = rows(finished_run / "eval.csv")
     assert [int(r["step"]) for r in evals] == [40, 80]
-    assert list(evals[0]) == list(dqn.EVAL_COLUMNS)
+    assert list(evals[0]) == list(run_folder.EVAL_COLUMNS)
     for r in evals:
         assert 0 < float(r["return_mean"]) <= 30 and 0 <= float(r["crash_per_episode"]) <= 1
         assert float(r["crash_per_step"]) <= float(r["crash_per_episode"])
@@ -69,7 +74,7 @@ def test_evaluate_reads_the_trained_checkpoint(finished_run) -> None:
 
 def test_ctrl_c_checkpoints_and_resume_continues_step_count_and_epsilon(tmp_path) -> None:
     out = tmp_path / "run"
-    spec = dqn.prepare_run(out, variant="ann", scenario="highway", preset="cpu", seed=1, resume=False,
+    spec = run_folder.prepare_run(out, variant="ann", scenario="highway", preset="cpu", seed=1, resume=False,
                            force=False, steps=100, learning_starts=30, eval_every=40, eval_episodes=1,
                            checkpoint_every=1000, num_envs=1, async_envs=False, train_frequency=2)
 
@@ -143,3 +148,73 @@ def test_force_replaces_a_run(tmp_path) -> None:
     _, info = checkpoint.load(out / "model.pt")
     assert info["meta"]["steps"] == 35
     assert not (out / "checkpoints" / "step_0000040.pt").exists()  # nothing left over from the old run
+
+
+def train_options() -> dict[str, object]:
+    """The click parameters of `spikeprof train`, by Python name."""
+    import typer.main
+
+    command = typer.main.get_command(app).commands["train"]
+    return {p.name: p for p in command.params}
+
+
+def test_every_dqn_config_field_is_an_option_defaulting_to_the_preset() -> None:
+    options = train_options()
+    for field in dataclasses.fields(DQNConfig):
+        assert field.name in options, f"DQNConfig.{field.name} has no `spikeprof train` option"
+        param = options[field.name]
+        names = param.opts + param.secondary_opts
+        assert "--" + field.name.replace("_", "-") in names
+        assert param.default is None  # not given: the preset's value
+        assert field.metadata["help"] in param.help
+    assert "paper 100000, cpu 20000" in options["total_timesteps"].help
+    assert {"--steps", "--workers", "--no-workers"} <= set(
+        options["total_timesteps"].opts + options["async_envs"].opts + options["async_envs"].secondary_opts)
+    for other in ("out", "variant", "env", "preset", "seed", "resume", "force", "device", "quiet"):
+        assert other in options
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--steps", "80"], {"total_timesteps": 80}),
+        (["--total-timesteps", "90", "--no-workers"], {"total_timesteps": 90, "async_envs": False}),
+        (["--workers", "--gamma", "0.5"], {"async_envs": True, "gamma": 0.5}),
+        (["--no-async-envs", "--eval-seed", "3"], {"async_envs": False, "eval_seed": 3}),
+        ([], {}),
+    ],
+)
+def test_options_reach_the_config_under_their_field_names(tmp_path, monkeypatch, args, expected) -> None:
+    seen = {}
+
+    def fake_prepare_run(out, **given):
+        seen.update(given)
+        raise SpikeprofError("stop here")
+
+    monkeypatch.setattr(run_folder, "prepare_run", fake_prepare_run)
+    result = runner.invoke(app, ["train", "--out", str(tmp_path / "run"), "--variant", "ann", *args])
+    assert result.exit_code == 2 and "stop here" in result.output
+    fields = {f.name for f in dataclasses.fields(DQNConfig)}
+    assert {k: v for k, v in seen.items() if k in fields and v is not None} == expected
+    assert fields <= set(seen)
+
+
+def test_seed_and_device_errors_are_one_line(tmp_path) -> None:
+    out = tmp_path / "run"
+    bad_seed = runner.invoke(app, ["train", "--out", str(out), "--variant", "ann", "--seed", "-1"])
+    assert bad_seed.exit_code == 2 and "--seed must be a non-negative integer, got -1" in bad_seed.output
+    with pytest.raises(SpikeprofError, match="seed must be a non-negative integer"):
+        run_folder.prepare_run(out, variant="ann", scenario="highway", preset="cpu", seed=-2, resume=False,
+                               force=False)
+    if not torch.cuda.is_available():
+        cuda = runner.invoke(app, ["train", "--out", str(out), "--variant", "ann", "--device", "cuda"])
+        assert cuda.exit_code == 2 and "CUDA is not available" in cuda.output
+        assert "Traceback" not in cuda.output
+    assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.parametrize("run", sorted(p.parent.name for p in RUNS.glob("*/config.json")))
+def test_the_config_json_of_the_stored_runs_still_loads(run) -> None:
+    data = json.loads((RUNS / run / "config.json").read_text())
+    spec = run_folder.RunSpec.from_json(data)
+    assert spec.to_json()["dqn"] == data["dqn"]  # same fields, same values: a resume would match
