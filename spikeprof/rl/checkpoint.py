@@ -128,7 +128,7 @@ def _unreadable(path: Path, exc: Exception) -> str:
     with open(path, "rb") as handle:
         head = handle.read(4096)
     if head.startswith(b"PK\x03\x04"):  # a zip: torch's own container, or another archive
-        if zipfile.is_zipfile(path):
+        if zipfile.is_zipfile(path) and not _has_torch_layout(path):
             return f"{path} is not a torch checkpoint: a zip archive that torch did not write"
         return f"{path} is not a readable checkpoint (truncated or damaged torch file): {_first_line(exc)}"
     if head.startswith(b"\x80"):  # a pickle: torch's legacy format, cut short or damaged
@@ -141,6 +141,15 @@ def _unreadable(path: Path, exc: Exception) -> str:
         if bad.start < len(head) - 3:  # not just a multi-byte character cut by the 4 kB read
             return f"{path} is not a torch checkpoint: unrecognised bytes"
     return f"{path} is not a torch checkpoint: it is a text file"
+
+
+def _has_torch_layout(path: Path) -> bool:
+    """True when the zip at ``path`` holds ``<name>/data.pkl``, the record ``torch.save`` writes."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return any(name.endswith("/data.pkl") for name in archive.namelist())
+    except (zipfile.BadZipFile, OSError):
+        return False
 
 
 def _first_line(exc: Exception) -> str:

@@ -12,7 +12,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from spikeprof.errors import SpikeprofError, check_choice, check_positive
+from spikeprof.errors import SpikeprofError, check_choice, check_positive, check_seed
 
 
 def _hyper(default: Any, doc: str) -> Any:
@@ -57,6 +57,7 @@ class DQNConfig:
             raise SpikeprofError(f"exploration-fraction must be in (0, 1], got {self.exploration_fraction}")
         if not 0 <= self.gamma <= 1:
             raise SpikeprofError(f"gamma must be in [0, 1], got {self.gamma}")
+        check_seed(self.eval_seed, "eval-seed")
         return self
 
     def epsilon(self, step: int) -> float:

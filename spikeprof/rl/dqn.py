@@ -22,9 +22,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -37,13 +35,13 @@ from spikeprof import nets
 from spikeprof.rl import run_folder, snapshot
 from spikeprof.rl.config import DQNConfig
 from spikeprof.rl.device import resolve_device
-from spikeprof.rl.replay import ReplayBuffer
+from spikeprof.rl.loop_state import Counters, Learner, LoopState
 from spikeprof.rl.run_folder import RunSpec
 from spikeprof.rl.training_console import Interrupted, ProgressBar, StopFlag
 from spikeprof.rl.vector_env import final_observations, make_vector_env, reset_seeds
 from spikeprof.sim.actions import NUM_ACTIONS
 
-__all__ = ["Interrupted", "Learner", "LoopState", "batch_to_torch", "dqn_loss", "td_target", "train"]
+__all__ = ["Interrupted", "batch_to_torch", "dqn_loss", "td_target", "train"]
 
 
 def td_target(target_net: nn.Module, rewards: torch.Tensor, next_obs: dict[str, torch.Tensor],
@@ -62,7 +60,8 @@ def dqn_loss(q_net: nn.Module, target_net: nn.Module, batch: dict[str, Any], gam
 
 
 def batch_to_torch(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
-    """The numpy batch of :meth:`ReplayBuffer.sample` as tensors on ``device`` (images stay uint8)."""
+    """A numpy batch of :meth:`spikeprof.rl.replay.ReplayBuffer.sample` as tensors on ``device``
+    (images stay uint8)."""
 
     def move(a: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(a).to(device, non_blocking=True)
@@ -74,63 +73,6 @@ def batch_to_torch(batch: dict[str, Any], device: torch.device) -> dict[str, Any
         "rewards": move(batch["rewards"]),
         "terminated": move(batch["terminated"]),
     }
-
-
-@dataclass
-class Learner:
-    """What the algorithm updates: online and target networks, Adam, replay, the exploration stream."""
-
-    q_net: nn.Module
-    target_net: nn.Module
-    optimizer: torch.optim.Optimizer
-    rb: ReplayBuffer
-    rng: np.random.Generator  # exploration draws
-    device: torch.device
-    keys: tuple[str, ...]  # the observations the network reads
-
-    @classmethod
-    def create(cls, spec: RunSpec, obs_space: Any, device: torch.device) -> Learner:
-        """Fresh networks (the torch RNG seeded with the run's seed), optimiser, buffer and stream."""
-        torch.manual_seed(spec.seed)
-        q_net = nets.build(spec.variant, obs_space).to(device)
-        target_net = nets.build(spec.variant, obs_space).to(device)
-        optimizer = torch.optim.Adam(q_net.parameters(), lr=spec.dqn.learning_rate)
-        rb = ReplayBuffer(spec.dqn.buffer_size, obs_space, seed=spec.seed)
-        return cls(q_net, target_net, optimizer, rb, np.random.default_rng(spec.seed), device,
-                   tuple(nets.INPUT_KEYS[spec.variant]))
-
-
-@dataclass
-class LoopState:
-    """The training loop's mutable state: counters, logs, running episodes, the loss and rate meters."""
-
-    counters: snapshot.Counters
-    train_rows: list[dict[str, Any]]
-    eval_rows: list[dict[str, Any]]
-    num_envs: int
-    loss_sum: torch.Tensor  # losses since the last logged episode, summed on the device: no sync per update
-    t_start: float = field(default_factory=time.perf_counter)
-    ep_return: np.ndarray = field(init=False)  # reward units, per environment
-    ep_length: np.ndarray = field(init=False)  # decision steps, per environment
-    recent_returns: deque[float] = field(default_factory=lambda: deque(maxlen=20))
-    loss_count: int = 0
-    rate: float = 0.0  # env steps per second over the last >= 5 s
-    rate_clock: float = field(default_factory=time.perf_counter)
-    rate_step: int = 0
-    last_flush: float = field(default_factory=time.perf_counter)
-
-    def __post_init__(self) -> None:
-        self.ep_return = np.zeros(self.num_envs)
-        self.ep_length = np.zeros(self.num_envs, np.int64)
-        self.rate_step = self.counters.step
-
-    @property
-    def step(self) -> int:
-        return self.counters.step
-
-    def wall(self) -> float:
-        """Seconds of training, earlier sessions of a resumed run included."""
-        return self.counters.wall_s + time.perf_counter() - self.t_start
 
 
 def train(spec: RunSpec, out: Path, *, resume: bool = False, device: str = "auto", quiet: bool = False,
@@ -149,27 +91,19 @@ def train(spec: RunSpec, out: Path, *, resume: bool = False, device: str = "auto
     eval_env = make_env(spec.scenario, spec.preset, modalities=tuple(nets.INPUT_KEYS[spec.variant]))
     try:
         learner = Learner.create(spec, eval_env.observation_space, dev)
-        if resume:
-            counters = snapshot.read(out, learner, cfg.total_timesteps)
-            train_rows, eval_rows = run_folder.read_logs(out, counters.step)
-        else:
-            run_folder.start_run(out, spec)
-            learner.target_net.load_state_dict(learner.q_net.state_dict())
-            counters, train_rows, eval_rows = snapshot.Counters(), [], []
+        counters, train_rows, eval_rows = _open_run(out, spec, learner, resume)
     except BaseException:
         eval_env.close()
         raise
-    learner.target_net.eval()
-    learner.q_net.train()
     envs = make_vector_env(spec.scenario, spec.preset, learner.keys, cfg.num_envs, cfg.async_envs)
     state = LoopState(counters, train_rows, eval_rows, cfg.num_envs, torch.zeros((), device=dev))
     bar = ProgressBar(quiet, log)
     log = bar.log  # log lines above the bar
 
-    obs, _ = envs.reset(seed=reset_seeds(spec.seed, state.step, cfg.num_envs))
-    state.rate_clock = state.last_flush = time.perf_counter()
     last_eval = None
     try:
+        obs, _ = envs.reset(seed=reset_seeds(spec.seed, state.step, cfg.num_envs))
+        state.rate_clock = state.last_flush = time.perf_counter()
         with StopFlag() as stop:
             bar.start(cfg.total_timesteps, state.step, cfg.epsilon(state.step))
             while state.step < cfg.total_timesteps:
@@ -306,6 +240,22 @@ def save_checkpoint(out: Path, spec: RunSpec, learner: Learner, state: LoopState
     """Write the snapshot (model, replay, trainer state) and both logs."""
     snapshot.write(out, spec, learner, state.counters, state.wall)
     run_folder.write_logs(out, state.train_rows, state.eval_rows)
+
+
+def _open_run(out: Path, spec: RunSpec, learner: Learner,
+              resume: bool) -> tuple[Counters, list[dict[str, Any]], list[dict[str, Any]]]:
+    """Resume: restore ``learner`` and the logs from ``out``. Fresh: start the folder, copy online ->
+    target. Returns the counters and the ``train.csv`` / ``eval.csv`` rows so far."""
+    if resume:
+        counters = snapshot.read(out, learner, spec.dqn.total_timesteps)
+        train_rows, eval_rows = run_folder.read_logs(out, counters.step)
+    else:
+        run_folder.start_run(out, spec)
+        learner.target_net.load_state_dict(learner.q_net.state_dict())
+        counters, train_rows, eval_rows = Counters(), [], []
+    learner.target_net.eval()
+    learner.q_net.train()
+    return counters, train_rows, eval_rows
 
 
 def _crossed(step: int, num_envs: int, every: int) -> bool:

@@ -20,20 +20,11 @@ import torch
 from spikeprof.errors import SpikeprofError
 from spikeprof.files import atomic_write
 from spikeprof.rl import checkpoint
+from spikeprof.rl.loop_state import Counters
 
 if TYPE_CHECKING:
-    from spikeprof.rl.dqn import Learner
+    from spikeprof.rl.loop_state import Learner
     from spikeprof.rl.run_folder import RunSpec
-
-
-@dataclasses.dataclass
-class Counters:
-    """Where a run stands: environment steps, finished episodes, gradient updates, seconds trained."""
-
-    step: int = 0
-    episode: int = 0
-    updates: int = 0
-    wall_s: float = 0.0
 
 
 def write(out: Path, spec: RunSpec, learner: Learner, counters: Counters, wall: Callable[[], float]) -> None:

@@ -217,3 +217,16 @@ def test_save_refuses_non_plain_metadata_and_missing_folder(tmp_path):
 def test_file_is_a_zip_of_tensors_only(saved):
     # Sanity: torch's zip container, so truncation is detected by the zip reader.
     assert zipfile.is_zipfile(saved)
+
+
+def test_a_torch_zip_with_a_damaged_record(saved):
+    # Flip bytes inside the stored pickle: still a whole zip, in torch's layout, but unreadable.
+    with zipfile.ZipFile(saved) as archive:
+        records = {name: archive.read(name) for name in archive.namelist()}
+    pkl = next(name for name in records if name.endswith("/data.pkl"))
+    records[pkl] = b"\x80\x02" + bytes(range(200, 256)) * 4
+    with zipfile.ZipFile(saved, "w") as archive:
+        for name, data in records.items():
+            archive.writestr(name, data)
+    with pytest.raises(SpikeprofError, match=r"not a readable checkpoint \(truncated or damaged torch"):
+        checkpoint.load(saved)

@@ -104,6 +104,8 @@ def test_config_rejects_bad_values() -> None:
         config.get_config("gpu")
     with pytest.raises(SpikeprofError, match="unknown hyperparameter"):
         config.get_config("cpu", lr=1e-3)
+    with pytest.raises(SpikeprofError, match="eval-seed must be a non-negative integer, got -1"):
+        config.get_config("cpu", eval_seed=-1)
 
 
 def image_space(shape=(1, 4, 4)) -> dict:
