@@ -2,8 +2,9 @@
 
 Both take time-batched token tensors ``xq [T*B, Nq, D]`` (queries) and ``xkv [T*B, Nk, D]``
 (keys and values), step t in rows ``t*B .. t*B+B-1``, and return spikes ``[T*B, Nq, D]``.
-Linear projections and batch norms run over all T steps in one call; spiking neurons are
-per-step modules called T times in time order (``spikeprof.nets.neurons.step_over_time``).
+Linear projections, batch norms and spiking neurons run over all T steps in one call (the
+neurons with ``steps_per_call = T``, see ``spikeprof.nets.neurons.step_over_time``), except
+TTSA's attention-map neuron, which runs one step per call.
 
 Every piece of non-spiking arithmetic is a module of its own so a module-scoped profiler can
 name it: ``TokenBatchNorm`` for BN, ``Scale`` for the omega multiply.
@@ -37,10 +38,8 @@ class Scale(nn.Module):
 
 
 class TokenBatchNorm(nn.BatchNorm1d):
-    """BatchNorm1d over the feature (last) dimension of a token tensor ``[..., D]``."""
-
-    # Only reshapes around BatchNorm1d's arithmetic: the profiler may count it on entry.
-    spikeprof_leaf = "batch_norm"
+    """BatchNorm1d over the feature (last) dimension of a token tensor ``[..., D]`` (only reshapes
+    around BatchNorm1d's arithmetic)."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         return super().forward(x.reshape(-1, x.shape[-1])).view(x.shape)
@@ -64,7 +63,7 @@ class _SpikingAttentionBase(nn.Module):
         self.d_model, self.num_heads, self.num_steps = d_model, num_heads, num_steps
         self.out_proj = nn.Linear(d_model, d_model, bias=False)
         self.out_bn = TokenBatchNorm(d_model)
-        self.out_lif = BinaryLeaky(beta=beta, threshold=threshold)
+        self.out_lif = BinaryLeaky(beta=beta, threshold=threshold, steps_per_call=num_steps)
 
     def _project_out(self, heads: torch.Tensor) -> torch.Tensor:
         out = self.out_bn(self.out_proj(merge_heads(heads)))
@@ -103,9 +102,10 @@ class SpikingCrossAttention(_SpikingAttentionBase):
         for name in ("q", "k", "v"):
             setattr(self, f"{name}_proj", nn.Linear(d_model, d_model, bias=False))
             setattr(self, f"{name}_bn", TokenBatchNorm(d_model))
-            setattr(self, f"{name}_lif", BinaryLeaky(beta=beta, threshold=threshold))
+            lif = BinaryLeaky(beta=beta, threshold=threshold, steps_per_call=num_steps)
+            setattr(self, f"{name}_lif", lif)
         self.scale = Scale(attn_scale)
-        self.attn_lif = BinaryLeaky(beta=beta, threshold=attn_threshold)
+        self.attn_lif = BinaryLeaky(beta=beta, threshold=attn_threshold, steps_per_call=num_steps)
 
     def _spikes(self, name: str, x: torch.Tensor) -> torch.Tensor:
         proj, bn, lif = (getattr(self, f"{name}_{part}") for part in ("proj", "bn", "lif"))
@@ -156,12 +156,18 @@ class TernaryTemporalAttention(_SpikingAttentionBase):
             setattr(
                 self,
                 f"{name}_tsn",
-                TernaryLeaky(beta=beta, threshold_pos=threshold, threshold_neg=ternary_threshold_neg),
+                TernaryLeaky(
+                    beta=beta,
+                    threshold_pos=threshold,
+                    threshold_neg=ternary_threshold_neg,
+                    steps_per_call=num_steps,
+                ),
             )
         self.v_proj = nn.Linear(d_model, d_model)
         self.scale = Scale(attn_scale) if attn_scale is not None else None
-        # In place: the map Q K^T of one step is a temporary that only this neuron reads.
-        self.attn_lif = BinaryLeaky(beta=beta, threshold=attn_threshold, inplace=True)
+        # In place: the map Q K^T of one step is a temporary that only this neuron reads. One step per
+        # call: the map is computed, spiked and applied to V step by step.
+        self.attn_lif = BinaryLeaky(beta=beta, threshold=attn_threshold, inplace=True, steps_per_call=1)
 
     def _ternary(self, name: str, x: torch.Tensor) -> torch.Tensor:
         proj, bn, tsn = (getattr(self, f"{name}_{part}") for part in ("proj", "bn", "tsn"))

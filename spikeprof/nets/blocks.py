@@ -23,8 +23,8 @@ class LIFSpec:
     threshold: float = 1.0
 
     def make(self) -> BinaryLeaky:
-        """A new binary LIF neuron with these parameters."""
-        return BinaryLeaky(self.beta, self.threshold)
+        """A new binary LIF neuron with these parameters, running all ``num_steps`` steps in one call."""
+        return BinaryLeaky(self.beta, self.threshold, steps_per_call=self.num_steps)
 
 
 def _activation(neuron: LIFSpec | None) -> nn.Module:

@@ -40,19 +40,6 @@ class BernoulliRateEncoder(nn.Module):
             self.generator = torch.Generator()
             self.generator.manual_seed(int(seed))
 
-    # The profiler counts a call from ``spikeprof_counts`` instead of intercepting its ~9 ops.
-    spikeprof_leaf = "custom"
-
-    def spikeprof_counts(self, image: torch.Tensor) -> dict[str, tuple[int, int]]:
-        """Other arithmetic of one call, {column: (adds, mults)}, exactly as the profiler's aten
-        rules count the ops of ``forward`` (a test checks): per output one comparison; for a
-        uint8 image also per pixel one scaling multiply and one offset subtraction."""
-        n = image.numel()
-        compares = self.num_steps * n
-        if image.dtype == torch.uint8:
-            return {"scale": (0, n), "elementwise": (n + compares, 0)}
-        return {"elementwise": (compares, 0)}
-
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         """Spikes (float32, {0, 1}) ``[T*B, ...]`` from a raw uint8 image or float intensities in [0, 1]."""
         if image.dtype == torch.uint8:

@@ -2,9 +2,13 @@
 
 Conventions shared by both neurons (snnTorch's, with its default ``reset_delay=True``):
 
-* Per-step modules: ``spk, mem = neuron(current)`` advances one time step. The membrane ``mem``
-  (unitless, same shape as the input current) is kept in the non-persistent buffer ``mem``;
-  an empty ``mem`` means "fresh" and is replaced by zeros of the input's shape.
+* ``spk, mem = neuron(current)`` advances ``neuron.steps_per_call`` time steps (default 1). The
+  membrane ``mem`` (unitless, same shape as one step's current) is kept in the non-persistent
+  buffer ``mem``; an empty ``mem`` means "fresh" and is replaced by zeros of the input's shape.
+* Multi-step protocol (neutral, read by ``step_over_time`` and by profilers): a neuron with the
+  instance attribute ``steps_per_call: int = T`` (absent means 1) takes a time-batched current
+  ``[T*B, ...]`` and returns spikes ``[T*B, ...]`` in one call, step t in rows
+  ``t*B .. (t+1)*B-1``, run in time order; ``mem`` is then the last step's membrane.
 * Leak: ``beta = exp(-dt / tau_m)`` with ``dt = 1`` step and the paper's ``tau_m = 2`` gives
   ``beta = 0.6065``. (The authors' code hard-codes ``beta = 0.6``, this value rounded; pass
   ``beta=0.6`` to reproduce it exactly.)
@@ -17,17 +21,21 @@ Conventions shared by both neurons (snnTorch's, with its default ``reset_delay=T
   with ``alpha = 2`` (snnTorch's ``surrogate.atan`` default).
 
 Every spiking-neuron class here sets ``spike_kind`` (``"binary"`` or ``"ternary"``) so the
-profiler can tell spike alphabets apart.
+profiler can tell spike alphabets apart. Both derive from ``LeakyNeuron`` (state, reset,
+multi-step dispatch, explicit membrane); ``BinaryLeaky`` is also an ``snn.Leaky``.
 """
 
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Iterator
 
 import snntorch as snn
 import torch
 from torch import nn
+
+from spikeprof.errors import SpikeprofError
 
 TAU_M = 2.0
 """Membrane time constant from the paper's Appendix C table, in time steps."""
@@ -108,7 +116,74 @@ class TernaryAtanSpike(torch.autograd.Function):
         return grad_spk * surrogate, None, None, None
 
 
-class BinaryLeaky(snn.Leaky):
+def _check_steps(steps_per_call: int) -> int:
+    try:
+        steps = operator.index(steps_per_call)
+    except TypeError:
+        steps = 0
+    if isinstance(steps_per_call, bool) or steps < 1:
+        raise SpikeprofError(f"steps_per_call must be a positive int, got {steps_per_call!r}")
+    return steps
+
+
+class LeakyNeuron(nn.Module):
+    """Base of spikeprof's LIF neurons: membrane state, reset, multi-step calls, explicit membrane.
+
+    A subclass sets ``spike_kind`` and implements ``_integrate(input_) -> new membrane`` (from
+    ``self.mem`` and the detached last spikes ``self._last_spk``), ``_fire(mem) -> spikes`` (with
+    the surrogate gradient) and ``_spikes_of(mem)`` (the spikes a given membrane emits, for the
+    reset after an explicit ``mem``). It has no ``__init__``: a subclass calls its own base's
+    and then ``_init_state(steps_per_call)``.
+    """
+
+    spike_kind: str
+    steps_per_call: int
+
+    def _init_state(self, steps_per_call: int) -> None:
+        self.steps_per_call = _check_steps(steps_per_call)
+        self._last_spk: torch.Tensor | None = None
+
+    def reset_mem(self) -> torch.Tensor:
+        """Forget all state; the next call starts from a zero membrane."""
+        self.mem = _no_state(self.mem.device)
+        self._last_spk = None
+        return self.mem
+
+    def forward(self, input_: torch.Tensor, mem: torch.Tensor | None = None):  # type: ignore[override]
+        """``steps_per_call`` time steps: returns ``(spk, mem)``, ``spk`` shaped like ``input_`` and
+        ``mem`` the last step's membrane (one step: also shaped like ``input_``).
+
+        With ``steps_per_call = T``, ``input_`` is a time-batched current ``[T*B, ...]`` (see
+        ``step_over_time``): the T steps run in order. An explicit ``mem`` replaces the state
+        first, its reset recomputed from it as snnTorch does.
+        """
+        if mem is not None:
+            self.mem = mem
+            self._last_spk = self._spikes_of(mem)
+        steps = self.steps_per_call
+        return self._step(input_) if steps == 1 else run_steps(self._step, input_, steps)
+
+    def _step(self, input_: torch.Tensor):
+        if self.mem.shape != input_.shape or self._last_spk is None:
+            new_mem = input_  # beta * 0 + I - 0, bit for bit
+        else:
+            new_mem = self._integrate(input_)
+        spk = self._fire(new_mem)
+        self.mem = new_mem
+        self._last_spk = spk
+        return spk, new_mem
+
+    def _integrate(self, input_: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _fire(self, mem: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _spikes_of(self, mem: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+
+class BinaryLeaky(LeakyNeuron, snn.Leaky):
     """Binary LIF: an ``snn.Leaky`` (subtractive reset, arctangent surrogate) with a lean forward.
 
     Same parameters, buffers and arithmetic as ``snn.Leaky(beta, threshold, reset_mechanism=
@@ -119,11 +194,10 @@ class BinaryLeaky(snn.Leaky):
 
     ``inplace=True`` (like ``nn.ReLU(inplace=True)``) builds the membrane in the input
     current's storage: for large temporaries such as an attention map that nothing else reads.
+    ``steps_per_call``: time steps per call (see the module docstring).
     """
 
     spike_kind = "binary"
-    # Takes ``num_steps=T`` and runs T time steps in one call (the profiler counts each step).
-    spikeprof_multistep = True
 
     def __init__(
         self,
@@ -131,20 +205,15 @@ class BinaryLeaky(snn.Leaky):
         threshold: float = 1.0,
         alpha: float = ATAN_ALPHA,
         inplace: bool = False,
+        steps_per_call: int = 1,
     ):
-        super().__init__(beta=beta, threshold=threshold, reset_mechanism="subtract")
+        super().__init__(beta=beta, threshold=threshold, reset_mechanism="subtract")  # snn.Leaky's
+        self._init_state(steps_per_call)
         self.alpha = float(alpha)
         self.inplace = bool(inplace)
         # Plain floats for the hot path; the snnTorch buffers stay for compatibility.
         self._beta = float(min(max(beta, 0.0), 1.0))
         self._threshold = float(threshold)
-        self._last_spk: torch.Tensor | None = None
-
-    def reset_mem(self) -> torch.Tensor:
-        """Forget all state; the next call starts from a zero membrane."""
-        self.mem = _no_state(self.mem.device)
-        self._last_spk = None
-        return self.mem
 
     def _load_from_state_dict(
         self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs
@@ -163,38 +232,22 @@ class BinaryLeaky(snn.Leaky):
         self._beta = float(min(max(float(self.beta), 0.0), 1.0))
         self._threshold = float(self.threshold)
 
-    def forward(  # type: ignore[override]
-        self, input_: torch.Tensor, mem: torch.Tensor | None = None, *, num_steps: int | None = None
-    ):
-        """One time step: returns ``(spk, mem)``, both shaped like ``input_``.
-
-        With ``num_steps=T``, ``input_`` is a time-batched current ``[T*B, ...]`` (see
-        ``step_over_time``): the T steps run in order and ``spk`` is ``[T*B, ...]``, ``mem`` the
-        last step's membrane.
-        """
-        if mem is not None:
-            # An explicit membrane: recompute its reset as snnTorch does.
-            self.mem = mem
-            self._last_spk = (mem > self._threshold).to(mem.dtype)
-        return self._step(input_) if num_steps is None else run_steps(self._step, input_, num_steps)
-
-    def _step(self, input_: torch.Tensor):
-        if self.mem.shape != input_.shape or self._last_spk is None:
-            new_mem = input_  # beta * 0 + I - 0, bit for bit
+    def _integrate(self, input_: torch.Tensor) -> torch.Tensor:
+        # One fused multiply-add (may round differently from snnTorch's two ops by 1 ulp).
+        if self.inplace:
+            new_mem = input_.add_(self.mem, alpha=self._beta)
         else:
-            # One fused multiply-add (may round differently from snnTorch's two ops by 1 ulp).
-            if self.inplace:
-                new_mem = input_.add_(self.mem, alpha=self._beta)
-            else:
-                new_mem = torch.add(input_, self.mem, alpha=self._beta)
-            new_mem.sub_(self._last_spk.detach(), alpha=self._threshold)
-        spk = BinaryAtanSpike.apply(new_mem, self._threshold, self.alpha)
-        self.mem = new_mem
-        self._last_spk = spk
-        return spk, new_mem
+            new_mem = torch.add(input_, self.mem, alpha=self._beta)
+        return new_mem.sub_(self._last_spk.detach(), alpha=self._threshold)
+
+    def _fire(self, mem: torch.Tensor) -> torch.Tensor:
+        return BinaryAtanSpike.apply(mem, self._threshold, self.alpha)
+
+    def _spikes_of(self, mem: torch.Tensor) -> torch.Tensor:
+        return (mem > self._threshold).to(mem.dtype)
 
 
-class TernaryLeaky(nn.Module):
+class TernaryLeaky(LeakyNeuron):
     """Ternary LIF with one membrane and asymmetric thresholds (the paper's TSN).
 
     Fires +1 when ``mem >= threshold_pos`` (default +1) and -1 when ``mem <= threshold_neg``
@@ -210,7 +263,6 @@ class TernaryLeaky(nn.Module):
     """
 
     spike_kind = "ternary"
-    spikeprof_multistep = True
 
     def __init__(
         self,
@@ -218,6 +270,7 @@ class TernaryLeaky(nn.Module):
         threshold_pos: float = 1.0,
         threshold_neg: float = -4.0,
         alpha: float = ATAN_ALPHA,
+        steps_per_call: int = 1,
     ):
         super().__init__()
         if not threshold_neg < 0 < threshold_pos:
@@ -227,45 +280,28 @@ class TernaryLeaky(nn.Module):
         self.threshold_neg = float(threshold_neg)
         self.alpha = float(alpha)
         self.register_buffer("mem", torch.zeros(0), persistent=False)
-        self._last_spk: torch.Tensor | None = None
+        self._init_state(steps_per_call)
 
     def extra_repr(self) -> str:
         return f"beta={self.beta:.4f}, threshold_pos={self.threshold_pos}, threshold_neg={self.threshold_neg}"
 
-    def reset_mem(self) -> torch.Tensor:
-        """Forget all state; the next call starts from a zero membrane."""
-        self.mem = _no_state(self.mem.device)
-        self._last_spk = None
-        return self.mem
+    def _integrate(self, input_: torch.Tensor) -> torch.Tensor:
+        last = self._last_spk.detach()
+        # reset = th_pos where the last spike was +1, th_neg where it was -1 (both as values).
+        reset = torch.where(last > 0, self.threshold_pos, torch.where(last < 0, self.threshold_neg, 0.0))
+        return input_ + self.beta * self.mem - reset
 
-    def forward(self, input_: torch.Tensor, mem: torch.Tensor | None = None, *, num_steps: int | None = None):
-        """One time step: returns ``(spk, mem)``, both shaped like ``input_``; ``num_steps`` as
-        ``BinaryLeaky.forward``."""
-        if mem is not None:
-            self.mem = mem
-            self._last_spk = (mem >= self.threshold_pos).to(mem.dtype) - (mem <= self.threshold_neg).to(
-                mem.dtype
-            )
-        return self._step(input_) if num_steps is None else run_steps(self._step, input_, num_steps)
+    def _fire(self, mem: torch.Tensor) -> torch.Tensor:
+        return TernaryAtanSpike.apply(mem, self.threshold_pos, self.threshold_neg, self.alpha)
 
-    def _step(self, input_: torch.Tensor):
-        if self.mem.shape != input_.shape or self._last_spk is None:
-            new_mem = input_
-        else:
-            last = self._last_spk.detach()
-            # reset = th_pos where the last spike was +1, th_neg where it was -1 (both as values).
-            reset = torch.where(last > 0, self.threshold_pos, torch.where(last < 0, self.threshold_neg, 0.0))
-            new_mem = input_ + self.beta * self.mem - reset
-        spk = TernaryAtanSpike.apply(new_mem, self.threshold_pos, self.threshold_neg, self.alpha)
-        self.mem = new_mem
-        self._last_spk = spk
-        return spk, new_mem
+    def _spikes_of(self, mem: torch.Tensor) -> torch.Tensor:
+        return (mem >= self.threshold_pos).to(mem.dtype) - (mem <= self.threshold_neg).to(mem.dtype)
 
 
 def spiking_neurons(model: nn.Module) -> Iterator[nn.Module]:
     """Every spiking neuron inside ``model`` (snnTorch neurons and ours), at any depth."""
     for module in model.modules():
-        if isinstance(module, (snn.SpikingNeuron, TernaryLeaky)) or hasattr(module, "spike_kind"):
+        if isinstance(module, (snn.SpikingNeuron, LeakyNeuron)) or hasattr(module, "spike_kind"):
             yield module
 
 
@@ -277,7 +313,7 @@ def reset_neurons(model: nn.Module) -> int:
     """
     count = 0
     for neuron in spiking_neurons(model):
-        if isinstance(neuron, (BinaryLeaky, TernaryLeaky)):
+        if isinstance(neuron, LeakyNeuron):
             neuron.reset_mem()
         elif hasattr(neuron, "mem"):
             neuron.mem = torch.zeros(0, device=neuron.mem.device)  # snnTorch re-zeroes on shape change
@@ -309,13 +345,23 @@ def run_steps(step, current: torch.Tensor, num_steps: int) -> tuple[torch.Tensor
 
 
 def step_over_time(neuron: nn.Module, current: torch.Tensor, num_steps: int) -> torch.Tensor:
-    """Run a per-step neuron over a time-batched current ``[T*B, ...]``; return spikes ``[T*B, ...]``.
+    """Run a neuron over a time-batched current ``[T*B, ...]``; return spikes ``[T*B, ...]``.
 
-    The first dimension holds the T steps in time order, each a block of B samples. A neuron
-    whose class sets ``spikeprof_multistep`` runs them in one call (``num_steps=T``); any other
-    (``snn.Leaky``, say) is called exactly ``num_steps`` times, step 0 first.
+    The first dimension holds the T steps in time order, each a block of B samples. A neuron with
+    ``steps_per_call == T`` runs them in one call; one with ``steps_per_call`` 1 or absent
+    (``snn.Leaky``, say) is called exactly T times, step 0 first; anything else is an error.
     """
-    if getattr(type(neuron), "spikeprof_multistep", False):
-        return neuron(current, num_steps=num_steps)[0]
+    steps = getattr(neuron, "steps_per_call", 1)
+    if steps == num_steps:
+        return _spikes(neuron(current))
+    if steps != 1:
+        raise SpikeprofError(
+            f"{type(neuron).__name__} runs steps_per_call={steps} steps per call, not 1 or {num_steps}"
+        )
     # One split and one cat: the fewest dispatched ops per call (cheaper to profile too).
-    return torch.cat([neuron(step)[0] for step in time_steps(current, num_steps)])
+    return torch.cat([_spikes(neuron(step)) for step in time_steps(current, num_steps)])
+
+
+def _spikes(output) -> torch.Tensor:
+    """The spikes of a neuron's output: itself, or the first element of ``(spk, mem, ...)``."""
+    return output[0] if isinstance(output, (tuple, list)) else output

@@ -20,8 +20,23 @@ While active the profiler (a ``TorchDispatchMode`` plus module hooks) counts eve
 inside ``model``'s forward, attributes it to the innermost module by fully-qualified name and
 records spiking neurons' outputs per time step. See ``result`` for the columns, ``synaptic``
 for the MAC/AC rule, ``spikes`` for neurons and membrane-update costs, ``scopes`` for how the
-time index is defined (``sequence=``), ``rules`` for the op table. Ops without a rule are
-listed in ``ProfileResult.unclassified`` (or raise with ``strict=True``), never counted as 0.
+time index is defined (``sequence=``), ``rules`` for the counting rules and ``optable`` for
+which aten op gets which, ``leaves`` for module rules. Ops without a rule are listed in
+``ProfileResult.unclassified`` (or raise with ``strict=True``), never counted as 0.
+
+Multi-step neurons: a spiking neuron with the instance attribute ``steps_per_call = T``
+(absent = 1) takes a time-batched current ``[T*B, ...]`` and returns spikes ``[T*B, ...]``
+(step t in rows ``t*B .. (t+1)*B-1``) in one call; each block is counted as its own time step.
+
+Extending the counts::
+
+    from spikeprof.profiler import leaves, rules
+    profile(net, extra_rules={torch.ops.mylib.spmm: rules.MATMUL,            # a product (a, b)
+                              torch.ops.mylib.gain: rules.ElementCost("elementwise", 0, 1),
+                              torch.ops.mylib.odd: lambda args, kwargs, out: {"elementwise": (3, 0)},
+                              torch.ops.aten.relu: rules.FREE},               # overrides a built-in
+            module_rules={MyBatchNorm: leaves.BATCH_NORM,                      # reshapes around BN
+                          MyEncoder: lambda module, x: {"elementwise": (x.numel(), 0)}})
 
 Fused ``nn.MultiheadAttention``: its inference fast path (one ``_native_multi_head_attention``
 op that hides the projections and products) is switched off while profiling, so the module
@@ -32,66 +47,93 @@ numbers it computes are the same up to floating-point rounding.
 from __future__ import annotations
 
 import contextlib
+import warnings
+from collections.abc import Mapping
 
 import torch
 from torch import nn
 
 from spikeprof.errors import SpikeprofError, check_choice
-from spikeprof.profiler import rules
-from spikeprof.profiler.counters import (
-    DENSE_MACS,
-    INPUT_NUMEL,
-    NEURON_OUTPUTS,
-    OTHER_INDEX,
-    SYNAPTIC_OPS,
-    Counters,
-)
-from spikeprof.profiler.dispatch import CountingMode, leaf_kind
+from spikeprof.profiler import leaves, optable, rules
+from spikeprof.profiler.counters import Counters
+from spikeprof.profiler.dispatch import CountingMode
 from spikeprof.profiler.result import LayerProfile, ProfileResult, StepProfile, UnclassifiedOp
-from spikeprof.profiler.scopes import ScopeTracker
-from spikeprof.profiler.spikes import RESET_ADDS_PER_SPIKE, find_neurons, membrane_update_cost
+from spikeprof.profiler.scopes import CallLog, ModuleTable, ScopeStack, ScopeTracker
+from spikeprof.profiler.spikes import RESET_ADDS_PER_SPIKE, NeuronRecorder, find_neurons
 from spikeprof.profiler.synaptic import OperandClassifier
 
 __all__ = ["LayerProfile", "ProfileResult", "Profiler", "StepProfile", "UnclassifiedOp", "profile"]
 
 SEQUENCES = ("forward", "manual")
 
+MANUAL_LOOP_WARNING = (
+    "every spiking neuron ran exactly one time step per call of the model over {forwards} calls, so "
+    'all were counted as time step 0: if you step the model by hand, use profile(model, sequence="manual") '
+    'and call new_sequence() before each sample (pass sequence="forward" to silence this)'
+)
+
 
 class Profiler:
     """Context manager that profiles ``model``; read the counts with ``result()``."""
 
-    def __init__(self, model: nn.Module, *, sequence: str = "forward", strict: bool = False):
+    def __init__(
+        self,
+        model: nn.Module,
+        *,
+        sequence: str | None = None,
+        strict: bool = False,
+        extra_rules: Mapping | None = None,
+        module_rules: Mapping | None = None,
+    ):
         if not isinstance(model, nn.Module):
             raise SpikeprofError(f"can only profile a torch.nn.Module, got {type(model).__name__}")
         self.model = model
-        self.sequence = check_choice("sequence", sequence, SEQUENCES)
+        # None: "forward", with a check for a hand-stepped model on exit.
+        self._check_sequence = sequence is None
+        self.sequence = check_choice("sequence", "forward" if sequence is None else sequence, SEQUENCES)
         self.strict = strict
+        self._op_rules = optable.rule_table(extra_rules)
+        self._table = ModuleTable(model)
         self._neurons = find_neurons(model)
-        self._neuron_cost = {i: membrane_update_cost(kind, 1) for i, kind in self._neurons.items()}
-        self._neuron_steps = dict.fromkeys(self._neurons, 0)  # time steps run, per neuron
-        self._scopes = ScopeTracker(model, self._neurons, self.sequence)
-        self._counters = Counters(len(self._scopes.names))
+        self._leaf_rules = leaves.leaf_rules(
+            self._table.modules, leaves.module_rule_table(module_rules), set(self._neurons)
+        )
+        self._log = CallLog(len(self._table), self.sequence)
+        self._counters = Counters(len(self._table), outside=self._outside)
+        self._recorder = NeuronRecorder(
+            self._neurons, self._table.modules, self._table.names, self._counters, self._log
+        )
         self._mode: CountingMode | None = None
+        self._tracker: ScopeTracker | None = None
         self._fastpath: bool | None = None
         self._active = False
+
+    def _outside(self) -> contextlib.AbstractContextManager:
+        return self._mode.outside() if self._active else contextlib.nullcontext()
 
     def __enter__(self) -> Profiler:
         if self._active:
             raise SpikeprofError("this profiler is already active")
-        classifier = OperandClassifier(self.model.parameters())
-        self._mode = CountingMode(self._scopes, self._counters, classifier, self.strict)
-        self._scopes.on_neuron_output = self._neuron_output
-        self._scopes.on_neuron_scope = self._mode.suspend
-        self._counters.outside = self._mode.outside
-        self._mode.leaf_kinds = {
-            i: kind
-            for i, m in enumerate(self._scopes.modules)
-            if i not in self._neurons and (kind := leaf_kind(m)) is not None
-        }
-        self._scopes.leaf_indices = frozenset(self._mode.leaf_kinds)
-        self._scopes.on_leaf_enter = self._mode.enter_leaf
-        self._scopes.on_leaf_exit = self._mode.exit_leaf
-        self._scopes.attach()
+        scope = ScopeStack()
+        self._mode = CountingMode(
+            scope,
+            self._counters,
+            OperandClassifier(self.model.parameters()),
+            names=self._table.names,
+            op_rules=self._op_rules,
+            leaf_rules=self._leaf_rules,
+            strict=self.strict,
+        )
+        self._tracker = ScopeTracker(
+            self._table,
+            self._log,
+            scope,
+            self._neurons,
+            gate=self._mode,
+            leaves=self._leaf_rules,
+            on_neuron_output=self._recorder.record,
+        )
+        self._tracker.attach()
         self._fastpath = torch.backends.mha.get_fastpath_enabled()
         torch.backends.mha.set_fastpath_enabled(False)
         self._mode.__enter__()
@@ -103,73 +145,58 @@ class Profiler:
             self._mode.__exit__(*exc)
         finally:
             torch.backends.mha.set_fastpath_enabled(self._fastpath)
-            self._scopes.detach()
-            self._scopes.on_neuron_scope = None
-            self._counters.outside = contextlib.nullcontext
-            self._scopes.on_neuron_output = None
+            self._tracker.detach()
             self._active = False
+        if exc[0] is None and self._check_sequence and self._looks_hand_stepped():
+            warnings.warn(MANUAL_LOOP_WARNING.format(forwards=self._log.forwards), stacklevel=2)
+
+    def _looks_hand_stepped(self) -> bool:
+        """Several root calls, and every neuron was called once, for one time step, per root call."""
+        forwards = self._log.forwards
+        return (
+            forwards > 1
+            and bool(self._neurons)
+            and all(
+                self._log.calls[i] == forwards and self._recorder.steps[i] == forwards for i in self._neurons
+            )
+        )
 
     def new_sequence(self) -> None:
         """With ``sequence="manual"``: the next call of every neuron is time step 0."""
-        self._scopes.new_sequence()
-
-    def _neuron_output(self, index: int, output, num_steps: int | None = None) -> None:
-        """A spiking neuron returned ``output`` (``num_steps`` steps stacked along dim 0, or one):
-        record its spikes per time step and its membrane-update cost."""
-        spk = output[0] if isinstance(output, (tuple, list)) else output
-        if not isinstance(spk, torch.Tensor):
-            name = self._scopes.names[index]
-            raise SpikeprofError(f"spiking neuron {name!r} returned {type(spk).__name__}, expected spikes")
-        spk = spk.detach()
-        if num_steps is not None and (
-            type(num_steps) is not int or num_steps < 1 or spk.dim() == 0 or spk.shape[0] % num_steps
-        ):
-            name = self._scopes.names[index]
-            raise SpikeprofError(
-                f"spiking neuron {name!r} was called with num_steps={num_steps!r} but returned spikes "
-                f"of shape {tuple(spk.shape)}; the first dimension must hold the steps"
-            )
-        counters = self._counters
-        steps = 1 if num_steps is None else num_steps
-        # Counted in bulk at the next fold.
-        counters.add_spikes(index, self._scopes.next_step(index, steps), spk, steps)
-        self._neuron_steps[index] += steps
-        adds, mults = self._neuron_cost[index]  # per neuron; the cost is linear in neurons
-        n = spk.numel()
-        counters.add_other(index, rules.NEURON, adds * n, mults * n)
+        self._log.new_sequence()
 
     def result(self) -> ProfileResult:
         """The counts so far (one host read of the device accumulators)."""
         raw = self._counters.read()
         steps_by_layer: dict[int, list[StepProfile]] = {}
-        for (layer, t), (numel, pos, neg) in sorted(raw.steps.items()):
-            steps_by_layer.setdefault(layer, []).append(StepProfile(t, numel, pos, neg))
+        for (layer, t), step in sorted(raw.steps.items()):
+            steps_by_layer.setdefault(layer, []).append(StepProfile(t, step.numel, step.pos, step.neg))
         layers = []
-        for index, name in enumerate(self._scopes.names):
-            row, (macs, acs, nnz) = raw.host[index], raw.synaptic[index]
+        names, modules = self._table.names, self._table.modules
+        for index, totals in enumerate(raw.layers):
             steps = tuple(steps_by_layer.get(index, ()))
             pos = sum(s.spikes_pos for s in steps)
             neg = sum(s.spikes_neg for s in steps)
-            other = {col: row[i] + row[i + 1] for col, i in OTHER_INDEX.items()}
+            other = {col: adds + mults for col, (adds, mults) in totals.other.items()}
             reset_adds = RESET_ADDS_PER_SPIKE * (pos + neg)
             other[rules.NEURON] += reset_adds
-            adds = sum(row[i] for i in OTHER_INDEX.values()) + reset_adds
-            mults = sum(row[i + 1] for i in OTHER_INDEX.values())
-            if not (row[SYNAPTIC_OPS] or adds or mults or steps):
+            adds = sum(a for a, _ in totals.other.values()) + reset_adds
+            mults = sum(m for _, m in totals.other.values())
+            if not (totals.synaptic_ops or adds or mults or steps):
                 continue  # containers with no work of their own
             layers.append(
                 LayerProfile(
-                    name=name,
-                    kind=type(self._scopes.modules[index]).__name__,
+                    name=names[index],
+                    kind=type(modules[index]).__name__,
                     spike_kind=self._neurons.get(index),
-                    calls=self._scopes.calls[index],
-                    neuron_steps=self._neuron_steps.get(index, 0),
-                    dense_macs=row[DENSE_MACS],
-                    macs=macs,
-                    acs=acs,
-                    synaptic_ops=row[SYNAPTIC_OPS],
-                    input_nnz=nnz,
-                    input_numel=row[INPUT_NUMEL],
+                    calls=self._log.calls[index],
+                    neuron_steps=self._recorder.steps.get(index, 0),
+                    dense_macs=totals.dense_macs,
+                    macs=totals.macs,
+                    acs=totals.acs,
+                    synaptic_ops=totals.synaptic_ops,
+                    input_nnz=totals.input_nnz,
+                    input_numel=totals.input_numel,
                     norm_ops=other[rules.NORM],
                     softmax_ops=other[rules.SOFTMAX],
                     scale_ops=other[rules.SCALE],
@@ -177,7 +204,7 @@ class Profiler:
                     elementwise_ops=other[rules.ELEMENTWISE],
                     other_adds=adds,
                     other_mults=mults,
-                    neuron_outputs=row[NEURON_OUTPUTS],
+                    neuron_outputs=totals.neuron_outputs,
                     spikes_pos=pos,
                     spikes_neg=neg,
                     steps=steps,
@@ -185,20 +212,35 @@ class Profiler:
             )
         unclassified = (
             tuple(
-                UnclassifiedOp(self._scopes.names[layer], op, calls)
+                UnclassifiedOp(names[layer], op, calls)
                 for (layer, op), calls in sorted(self._mode.unclassified.items())
             )
             if self._mode is not None
             else ()
         )
-        return ProfileResult(type(self.model).__name__, self._scopes.forwards, tuple(layers), unclassified)
+        return ProfileResult(type(self.model).__name__, self._log.forwards, tuple(layers), unclassified)
 
 
-def profile(model: nn.Module, *, sequence: str = "forward", strict: bool = False) -> Profiler:
+def profile(
+    model: nn.Module,
+    *,
+    sequence: str | None = None,
+    strict: bool = False,
+    extra_rules: Mapping | None = None,
+    module_rules: Mapping | None = None,
+) -> Profiler:
     """Profile ``model`` inside a ``with`` block; see the module docstring.
 
     ``sequence``: ``"forward"`` (a neuron's time index restarts at every call of ``model``) or
-    ``"manual"`` (restarts at ``Profiler.new_sequence()``). ``strict``: raise ``SpikeprofError``
-    on an op with no counting rule instead of listing it in ``result().unclassified``.
+    ``"manual"`` (restarts at ``Profiler.new_sequence()``); ``None`` (default) is ``"forward"``
+    plus a warning on exit when the model looks stepped by hand (several calls, every neuron one
+    time step per call). ``strict``: raise ``SpikeprofError`` on an op with no counting rule
+    instead of listing it in ``result().unclassified``. ``extra_rules``: {``torch.ops`` op
+    (overload packet or one overload): rule}, on top of the built-in ``optable`` (see ``rules``
+    for the rule objects; a plain callable ``fn(args, kwargs, out) -> {column: (adds, mults)}``
+    also works). ``module_rules``: {module class (exact): ``leaves`` rule or callable
+    ``fn(module, x) -> {column: (adds, mults)} | None``}, on top of the built-in ones.
     """
-    return Profiler(model, sequence=sequence, strict=strict)
+    return Profiler(
+        model, sequence=sequence, strict=strict, extra_rules=extra_rules, module_rules=module_rules
+    )

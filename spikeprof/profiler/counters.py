@@ -15,12 +15,13 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import torch
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import rules
-from spikeprof.profiler.synaptic import FLOAT32_EXACT, finalise, fold_group
+from spikeprof.profiler.synaptic import FLOAT32_EXACT, SynapticRecord, finalise, fold_group
 
 FOLD_EVERY = 2048  # pending records (synaptic ops + neuron calls)
 FOLD_BYTES = 64 * 2**20  # pending held tensors, bytes
@@ -39,70 +40,110 @@ def _batches(items: list, numel: int) -> list[slice]:
     step = max(1, BATCH_ELEMENTS // max(numel, 1))
     return [slice(i, i + step) for i in range(0, len(items), step)]
 
-# Host columns per layer.
-OTHER_INDEX = {name: 2 * i for i, name in enumerate(rules.OTHER_COLUMNS)}  # adds at i, mults at i + 1
-DENSE_MACS = 2 * len(rules.OTHER_COLUMNS)
-INPUT_NUMEL = DENSE_MACS + 1
-SYNAPTIC_OPS = DENSE_MACS + 2
-NEURON_OUTPUTS = DENSE_MACS + 3
-HOST_COLUMNS = DENSE_MACS + 4
+# Host columns per layer (private: the hot path adds into plain lists; ``read`` names them).
+_OTHER_INDEX = {name: 2 * i for i, name in enumerate(rules.OTHER_COLUMNS)}  # adds at i, mults at i + 1
+_DENSE_MACS = 2 * len(rules.OTHER_COLUMNS)
+_INPUT_NUMEL = _DENSE_MACS + 1
+_SYNAPTIC_OPS = _DENSE_MACS + 2
+_NEURON_OUTPUTS = _DENSE_MACS + 3
+_HOST_COLUMNS = _DENSE_MACS + 4
+
+
+class LayerTotals(NamedTuple):
+    """Everything counted for one module row, as host ints."""
+
+    other: dict[str, tuple[int, int]]  # column of ``rules.OTHER_COLUMNS`` -> (adds, mults)
+    dense_macs: int
+    input_numel: int
+    synaptic_ops: int
+    neuron_outputs: int
+    macs: int
+    acs: int
+    input_nnz: int
+
+
+class StepTotals(NamedTuple):
+    """Spike counts of one neuron row at one time step."""
+
+    numel: int
+    pos: int
+    neg: int
 
 
 @dataclass
 class RawTotals:
-    """Everything counted, as host ints: ``host[layer][column]``, ``synaptic[layer] = [macs, acs,
-    input_nnz]``, ``steps[(layer, t)] = [numel, pos, neg]``."""
+    """``layers[row]``, and ``steps[(row, t)]`` for the neuron rows and time steps seen."""
 
-    host: list[list[int]]
-    synaptic: list[list[int]]
-    steps: dict[tuple[int, int], list[int]] = field(default_factory=dict)
+    layers: list[LayerTotals]
+    steps: dict[tuple[int, int], StepTotals] = field(default_factory=dict)
+
+
+@dataclass(slots=True)
+class _SynGroup:
+    """Pending records of one group key, column-wise (in record order)."""
+
+    layers: list[int] = field(default_factory=list)
+    dense: list[int] = field(default_factory=list)
+    a_mult: list[int] = field(default_factory=list)
+    b_mult: list[int] = field(default_factory=list)
+    a_pending: list = field(default_factory=list)
+    b_pending: list = field(default_factory=list)
+
+
+@dataclass(slots=True)
+class _SpikeGroup:
+    """Pending neuron outputs of one (layer, shape, steps per call, device)."""
+
+    spikes: list[torch.Tensor] = field(default_factory=list)
+    step_keys: list[int] = field(default_factory=list)
+    versions: list[int] = field(default_factory=list)
 
 
 class Counters:
-    """Accumulators for ``n_layers`` module scopes."""
+    """Accumulators for ``n_layers`` module scopes.
 
-    def __init__(self, n_layers: int):
+    ``outside()``: a context in which the folds' own device ops run uncounted (the dispatch
+    mode's ``outside`` while profiling, else nothing).
+    """
+
+    def __init__(self, n_layers: int, outside: Callable[[], contextlib.AbstractContextManager]):
         self.n_layers = n_layers
-        self.host = [[0] * HOST_COLUMNS for _ in range(n_layers)]
-        # Runs the folds' own device ops uncounted (the profiler sets it to its mode's ``outside``).
-        self.outside: Callable[[], contextlib.AbstractContextManager] = contextlib.nullcontext
+        self.host = [[0] * _HOST_COLUMNS for _ in range(n_layers)]
+        self.outside = outside
         self._pending = 0  # records not yet folded
         self._pending_bytes = 0
-        # group key -> ([layer], [dense MACs], [a_mult], [b_mult], [pending a], [pending b])
-        self._syn_groups: dict[tuple, tuple[list, ...]] = {}
+        self._syn_groups: dict[tuple, _SynGroup] = {}
         self._syn_acc: torch.Tensor | None = None  # (n_layers, 3): macs, acs, input nnz
         self._step_key: dict[tuple[int, int], int] = {}
         self._step_numel: list[int] = []
-        # (layer, shape, device) -> ([spikes], [step key], [version])
-        self._spk_pending: dict[tuple, tuple[list, list, list]] = {}
+        self._spk_pending: dict[tuple, _SpikeGroup] = {}
         self._spk_acc: torch.Tensor | None = None  # (n_keys, 2): +1 and -1 spikes
 
     def add_other(self, layer: int, column: str, adds: int, mults: int) -> None:
-        row, i = self.host[layer], OTHER_INDEX[column]
+        row, i = self.host[layer], _OTHER_INDEX[column]
         row[i] += adds
         row[i + 1] += mults
 
-    def add_synaptic(self, layer: int, record: tuple) -> None:
-        """One synaptic op: a ``synaptic.matmul_record`` / ``conv_record`` tuple."""
-        key, dense, a_mult, b_mult, in_numel, a_copy, b_copy = record
+    def add_synaptic(self, layer: int, record: SynapticRecord) -> None:
+        """One synaptic op (``synaptic.matmul_record`` / ``conv_record``)."""
         row = self.host[layer]
-        row[DENSE_MACS] += dense
-        row[INPUT_NUMEL] += in_numel
-        row[SYNAPTIC_OPS] += 1
-        group = self._syn_groups.get(key)
+        row[_DENSE_MACS] += record.dense
+        row[_INPUT_NUMEL] += record.in_numel
+        row[_SYNAPTIC_OPS] += 1
+        group = self._syn_groups.get(record.key)
         if group is None:
-            group = self._syn_groups[key] = ([], [], [], [], [], [])
-        group[0].append(layer)
-        group[1].append(dense)
-        group[2].append(a_mult)
-        group[3].append(b_mult)
+            group = self._syn_groups[record.key] = _SynGroup()
+        group.layers.append(layer)
+        group.dense.append(record.dense)
+        group.a_mult.append(record.a_mult)
+        group.b_mult.append(record.b_mult)
         nbytes = 0
-        if a_copy is not None:
-            group[4].append(a_copy)
-            nbytes += _held(a_copy).nbytes
-        if b_copy is not None:
-            group[5].append(b_copy)
-            nbytes += _held(b_copy).nbytes
+        if record.a_pending is not None:
+            group.a_pending.append(record.a_pending)
+            nbytes += _held(record.a_pending).nbytes
+        if record.b_pending is not None:
+            group.b_pending.append(record.b_pending)
+            nbytes += _held(record.b_pending).nbytes
         self._pending += 1
         self._pending_bytes += nbytes
         if self._pending >= FOLD_EVERY or self._pending_bytes >= FOLD_BYTES:
@@ -121,14 +162,14 @@ class Counters:
                 self._step_numel.append(0)
             self._step_numel[key] += per_step
             keys.append(key)
-        self.host[layer][NEURON_OUTPUTS] += numel
+        self.host[layer][_NEURON_OUTPUTS] += numel
         group_key = (layer, spikes.shape, steps, spikes.device)
         group = self._spk_pending.get(group_key)
         if group is None:
-            group = self._spk_pending[group_key] = ([], [], [])
-        group[0].append(spikes)
-        group[1].extend(keys)
-        group[2].append(spikes._version)
+            group = self._spk_pending[group_key] = _SpikeGroup()
+        group.spikes.append(spikes)
+        group.step_keys.extend(keys)
+        group.versions.append(spikes._version)
         self._pending += 1
         self._pending_bytes += numel * spikes.element_size()
         if self._pending >= FOLD_EVERY or self._pending_bytes >= FOLD_BYTES:
@@ -147,16 +188,18 @@ class Counters:
             return
         terms: list[list[torch.Tensor]] = [[] for _ in range(6)]
         host: list[list[int]] = [[], [], [], []]  # layer, dense MACs, a_mult, b_mult; in fold order
-        device = next(iter(self._syn_groups))[-1]
-        for key, (layers, dense, a_mult, b_mult, a_copies, b_copies) in self._syn_groups.items():
+        device = next(iter(self._syn_groups)).device
+        for key, group in self._syn_groups.items():
+            a_copies, b_copies = group.a_pending, group.b_pending
             numel = (_held(a_copies[0]).numel() if a_copies else 0) + (
                 _held(b_copies[0]).numel() if b_copies else 0
             )
-            for part in _batches(layers, numel):
+            for part in _batches(group.layers, numel):
                 values = fold_group(key, a_copies[part], b_copies[part])
                 for column, value in zip(terms, values, strict=True):
                     column.append(value.to(device))
-            for column, values in zip(host, (layers, dense, a_mult, b_mult), strict=True):
+            columns = (group.layers, group.dense, group.a_mult, group.b_mult)
+            for column, values in zip(host, columns, strict=True):
                 column.extend(values)
         self._syn_groups = {}
         host_cols = torch.tensor(host, dtype=torch.int64)
@@ -179,8 +222,9 @@ class Counters:
             return
         nets, nnzs, keys = [], [], []
         device = None
-        for (layer, _, steps, dev), (tensors, step_keys, versions) in self._spk_pending.items():
-            for spk, version in zip(tensors, versions, strict=True):
+        for (layer, _, steps, dev), group in self._spk_pending.items():
+            tensors = group.spikes
+            for spk, version in zip(tensors, group.versions, strict=True):
                 if spk._version != version:
                     raise SpikeprofError(
                         f"the output of spiking neuron layer {layer} was changed in place before the "
@@ -194,7 +238,7 @@ class Counters:
                 sign = batch.sign_()
                 nets.append(sign.sum(dim=1, dtype=wide).to(device=device, dtype=torch.float64))
                 nnzs.append(sign.abs_().sum(dim=1, dtype=wide).to(device=device, dtype=torch.float64))
-            keys.extend(step_keys)
+            keys.extend(group.step_keys)
         self._spk_pending = {}
         nnz, net = torch.cat(nnzs), torch.cat(nets)
         pos_neg = torch.stack([(nnz + net) / 2, (nnz - net) / 2], dim=1).round().long()
@@ -210,6 +254,18 @@ class Counters:
         synaptic = self._syn_acc.tolist() if self._syn_acc is not None else [[0, 0, 0]] * self.n_layers
         spikes = self._spk_acc.tolist() if self._spk_acc is not None else []
         steps = {
-            (layer, t): [self._step_numel[key], *spikes[key]] for (layer, t), key in self._step_key.items()
+            (layer, t): StepTotals(self._step_numel[key], *spikes[key])
+            for (layer, t), key in self._step_key.items()
         }
-        return RawTotals([row[:] for row in self.host], synaptic, steps)
+        layers = [
+            LayerTotals(
+                {col: (row[i], row[i + 1]) for col, i in _OTHER_INDEX.items()},
+                row[_DENSE_MACS],
+                row[_INPUT_NUMEL],
+                row[_SYNAPTIC_OPS],
+                row[_NEURON_OUTPUTS],
+                *syn,
+            )
+            for row, syn in zip(self.host, synaptic, strict=True)
+        ]
+        return RawTotals(layers, steps)

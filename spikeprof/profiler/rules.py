@@ -1,18 +1,24 @@
-"""The op table: which aten ops do arithmetic, of what kind, and how much per element.
+"""Counting rules: small objects that know how to count one aten op, and the cost conventions.
 
-The profiler looks an aten op up here by its base name (the overload packet's name with
-an in-place ``_`` suffix removed, so ``add_`` is ``add``). Every op falls in exactly one
-group:
+A rule turns an op into counts. ``rule.handler(ctx, func)`` is called once per op overload
+(then cached by the dispatch mode) and returns the handler ``(func, args, kwargs, layer) ->
+output`` that runs the op and records its counts into ``ctx.counters`` for module ``layer``.
+The built-in table of which aten op gets which rule is ``optable``; users add or override
+entries with ``profile(model, extra_rules={op: rule})`` (see ``as_rule`` for what a rule may be).
 
-* ``SYNAPTIC``: matrix products and convolutions, counted value-aware (dense MACs, and MACs
-  or ACs per operand) by ``spikeprof.profiler.synaptic``.
-* ``NORM_OPS`` / ``SOFTMAX_OPS`` / ``ELEMENT_OPS`` / ``REDUCE_OPS``: other arithmetic, counted
-  from shapes only (no device work) as additions and multiplications per element.
-* ``FREE_OPS``: no arithmetic: views, copies, dtype casts, tensor creation, random draws
-  (input generation, not network arithmetic), indexing and other data movement.
+Rules:
 
-Anything else is *unclassified*: if it has a composite (decomposable) implementation the
-profiler counts its decomposition, else the op is reported in the result, never counted as 0.
+* ``MATMUL`` / ``ADDMM`` / ``DOT`` (``Product``), ``CONV`` (``Convolution``), ``SDPA``
+  (``Attention``): synaptic ops, counted value-aware (dense MACs, and MACs or ACs per operand)
+  by ``spikeprof.profiler.synaptic``.
+* ``ElementCost(column, adds, mults, basis)``: other arithmetic counted from shapes only (no
+  device work): ``adds`` and ``mults`` per element of the output (``basis="out"``) or of the
+  first tensor argument (``"in"``). ``ScaleOrElementwise`` (mul, div) goes to the ``scale``
+  column when one operand is a scalar (a number or a one-element tensor), else ``elementwise``.
+  ``NormCost``: layer/group/batch norm, eval or train per call from the op's ``training``
+  argument.
+* ``FREE``: no arithmetic (views, copies, casts, creation, random draws, indexing).
+* ``CountFn(fn)``: ``fn(args, kwargs, out) -> {column: (adds, mults)}`` for a user's op.
 
 Cost conventions (per element; ``adds`` covers add, subtract, compare, select, max; ``mults``
 covers multiply and divide; exp, log, sqrt, sigmoid, tanh are charged as one multiply each, a
@@ -27,18 +33,75 @@ batch norm, eval      2      2     (x - mean) * (w / std) + b with running stats
 batch norm, train     4      3     plus the batch mean and variance
 softmax               3      2     max, subtract, exp, sum, divide
 mul/div by scalar     0      1     "scale" column (e.g. attention omega, x / 255)
-elementwise           per ``ELEMENT_OPS`` (bias and residual adds, ReLU, masks, ...)
+elementwise           per ``optable`` (bias and residual adds, ReLU, masks, ...)
 reductions, pooling   1 per *input* element (exact for non-overlapping pooling)
 ==================  =====  ======  ===============================================
+
+Inside a spiking neuron the ``elementwise`` and ``scale`` counts of element rules (and of
+``CountFn`` rules) are skipped: those ops emulate the membrane update, which is counted per
+neuron instead (see ``spikes``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from math import prod
+from typing import Any, Protocol
+
+import torch
+
+from spikeprof.errors import SpikeprofError
+from spikeprof.profiler.synaptic import conv_record, matmul_record
 
 # Column names of the "other arithmetic" terms, in report order.
 NORM, SOFTMAX, SCALE, NEURON, ELEMENTWISE = "norm", "softmax", "scale", "neuron", "elementwise"
 OTHER_COLUMNS = (NORM, SOFTMAX, SCALE, NEURON, ELEMENTWISE)
+
+Handler = Callable[[Any, tuple, dict, int], Any]
+"""Runs one op ``(func, args, kwargs, layer)`` and records its counts; returns the op's output."""
+
+
+class CountContext(Protocol):
+    """What a rule's handler needs from the dispatch mode."""
+
+    counters: Any  # ``counters.Counters``
+    classifier: Any  # ``synaptic.OperandClassifier``
+
+    def skip_in_neuron(self, column: str) -> bool: ...
+
+
+def run(func, args, kwargs, layer):
+    """The handler of a free op: run it, count nothing (the dispatch mode short-cuts it)."""
+    return func(*args, **kwargs)
+
+
+def _numel(x) -> int:
+    if isinstance(x, torch.Tensor):
+        return x.numel()
+    if isinstance(x, (tuple, list)):
+        return sum(_numel(v) for v in x)
+    return 0
+
+
+def _first_tensor(args) -> torch.Tensor | None:
+    for a in args:
+        if isinstance(a, torch.Tensor):
+            return a
+    return None
+
+
+class Free:
+    """No arithmetic: the op runs uncounted."""
+
+    def handler(self, ctx: CountContext, func) -> Handler:
+        return run
+
+    def __repr__(self) -> str:
+        return "FREE"
+
+
+FREE = Free()
 
 
 @dataclass(frozen=True)
@@ -50,296 +113,215 @@ class ElementCost:
     mults: int
     basis: str = "out"
 
+    def __post_init__(self):
+        if self.column not in OTHER_COLUMNS or self.basis not in ("out", "in"):
+            raise SpikeprofError(
+                f"ElementCost({self.column!r}, basis={self.basis!r}): column must be one of "
+                f"{', '.join(OTHER_COLUMNS)} and basis 'out' or 'in'"
+            )
 
-SYNAPTIC = {
-    "mm": "matmul",
-    "addmm": "matmul",
-    "bmm": "matmul",
-    "baddbmm": "matmul",
-    "mv": "matmul",
-    "addmv": "matmul",
-    "dot": "matmul",
-    "convolution": "conv",
-    "_convolution": "conv",
-    "_scaled_dot_product_flash_attention_for_cpu": "sdpa",
-    "_scaled_dot_product_flash_attention": "sdpa",
-    "_scaled_dot_product_efficient_attention": "sdpa",
-    "_scaled_dot_product_cudnn_attention": "sdpa",
-    "_scaled_dot_product_fused_attention_overrideable": "sdpa",
-}
+    def handler(self, ctx: CountContext, func) -> Handler:
+        add_other, skip = ctx.counters.add_other, ctx.skip_in_neuron
+        column, adds, mults, basis_in = self.column, self.adds, self.mults, self.basis == "in"
+
+        def handle(func, args, kwargs, layer):
+            out = func(*args, **kwargs)
+            if not skip(column):
+                n = _numel(_first_tensor(args)) if basis_in else _numel(out)
+                add_other(layer, column, adds * n, mults * n)
+            return out
+
+        return handle
+
+
+@dataclass(frozen=True)
+class ScaleOrElementwise:
+    """mul / div: ``scale`` when an operand is a scalar, else ``elementwise``; cost per output element."""
+
+    adds: int = 0
+    mults: int = 1
+
+    def handler(self, ctx: CountContext, func) -> Handler:
+        add_other, skip = ctx.counters.add_other, ctx.skip_in_neuron
+        adds, mults = self.adds, self.mults
+
+        def handle(func, args, kwargs, layer):
+            out = func(*args, **kwargs)
+            scalar = any(not isinstance(a, torch.Tensor) or a.numel() == 1 for a in args[:2])
+            column = SCALE if scalar else ELEMENTWISE
+            if not skip(column):
+                n = _numel(out)
+                add_other(layer, column, adds * n, mults * n)
+            return out
+
+        return handle
+
 
 LAYER_NORM = ElementCost(NORM, 4, 3)
 BATCH_NORM_EVAL = ElementCost(NORM, 2, 2)
 BATCH_NORM_TRAIN = ElementCost(NORM, 4, 3)
 
-NORM_OPS = {
-    "native_layer_norm": LAYER_NORM,
-    "native_group_norm": LAYER_NORM,
-    "_fused_rms_norm": ElementCost(NORM, 2, 3),
-    # Batch norm: eval or train is decided per call from the op's ``training`` argument.
-    "native_batch_norm": BATCH_NORM_TRAIN,
-    "_native_batch_norm_legit": BATCH_NORM_TRAIN,
-    "_native_batch_norm_legit_functional": BATCH_NORM_TRAIN,
-    "_native_batch_norm_legit_no_training": BATCH_NORM_EVAL,
-}
 
-SOFTMAX_OPS = {
-    "_softmax": ElementCost(SOFTMAX, 3, 2),
-    "_safe_softmax": ElementCost(SOFTMAX, 3, 2),  # SDPA's reference path
-    "_log_softmax": ElementCost(SOFTMAX, 3, 2),
-}
+@dataclass(frozen=True)
+class NormCost:
+    """A norm op, per input element: ``cost``, or ``eval_cost`` when the op's ``training`` argument is
+    False (batch norm with running statistics)."""
 
-# mul and div go to the "scale" column when one operand is a scalar (a number or a one-element
-# tensor), else to "elementwise"; the dispatch mode decides per call.
-SCALE_OPS = frozenset({"mul", "div"})
+    cost: ElementCost
+    eval_cost: ElementCost | None = None
 
-_ADD1 = ElementCost(ELEMENTWISE, 1, 0)
-_MULT1 = ElementCost(ELEMENTWISE, 0, 1)
-ELEMENT_OPS = {
-    **dict.fromkeys(
-        (
-            "add",
-            "sub",
-            "rsub",
-            "neg",
-            "abs",
-            "relu",
-            "gt",
-            "ge",
-            "lt",
-            "le",
-            "eq",
-            "ne",
-            "maximum",
-            "minimum",
-            "clamp",
-            "clamp_min",
-            "clamp_max",
-            "sign",
-            "sgn",
-            "heaviside",
-            "threshold",
-            "hardtanh",
-            "where",
-            "masked_fill",
-            "logical_and",
-            "logical_or",
-            "logical_not",
-            "logical_xor",
-            "bitwise_and",
-            "bitwise_or",
-            "bitwise_not",
-            "bitwise_xor",
-            "floor",
-            "ceil",
-            "round",
-            "trunc",
-            "isnan",
-            "isinf",
-            "isfinite",
-            "nan_to_num",
-            "fmod",
-            "remainder",
-        ),
-        _ADD1,
-    ),
-    **dict.fromkeys(
-        (
-            "mul",
-            "div",
-            "reciprocal",
-            "exp",
-            "exp2",
-            "expm1",
-            "log",
-            "log2",
-            "log1p",
-            "sqrt",
-            "rsqrt",
-            "sigmoid",
-            "tanh",
-            "erf",
-            "pow",
-            "sin",
-            "cos",
-            "atan",
-            "gelu",
-            "silu",
-            "softplus",
-            "square",
-        ),
-        _MULT1,
-    ),
-    "leaky_relu": ElementCost(ELEMENTWISE, 1, 1),
-    "elu": ElementCost(ELEMENTWISE, 2, 1),
-    "hardsigmoid": ElementCost(ELEMENTWISE, 2, 1),
-    "hardswish": ElementCost(ELEMENTWISE, 2, 2),
-    "addcmul": ElementCost(ELEMENTWISE, 1, 1),
-    "addcdiv": ElementCost(ELEMENTWISE, 1, 1),
-    "lerp": ElementCost(ELEMENTWISE, 2, 1),
-}
+    def handler(self, ctx: CountContext, func) -> Handler:
+        add_other = ctx.counters.add_other
+        arg_names = [a.name for a in func._schema.arguments]
+        training_arg = arg_names.index("training") if "training" in arg_names else None
+        if self.eval_cost is None:
+            training_arg = None
+        cost, eval_cost = self.cost, self.eval_cost
 
-_IN_ADD1 = ElementCost(ELEMENTWISE, 1, 0, basis="in")
-REDUCE_OPS = {
-    **dict.fromkeys(
-        (
-            "sum",
-            "amax",
-            "amin",
-            "max",
-            "min",
-            "argmax",
-            "argmin",
-            "aminmax",
-            "cumsum",
-            "any",
-            "all",
-            "count_nonzero",
-            "max_pool1d",
-            "max_pool2d",
-            "max_pool2d_with_indices",
-            "max_pool3d",
-            "max_pool3d_with_indices",
-            "avg_pool1d",
-            "avg_pool2d",
-            "avg_pool3d",
-            "adaptive_avg_pool1d",
-            "_adaptive_avg_pool2d",
-            "_adaptive_avg_pool3d",
-            "adaptive_max_pool2d",
-            "adaptive_max_pool3d",
-        ),
-        _IN_ADD1,
-    ),
-    "mean": ElementCost(ELEMENTWISE, 1, 1, basis="in"),  # one add per input, one divide per output ~ upper
-    "prod": ElementCost(ELEMENTWISE, 0, 1, basis="in"),
-    "cumprod": ElementCost(ELEMENTWISE, 0, 1, basis="in"),
-    "var": ElementCost(ELEMENTWISE, 2, 1, basis="in"),
-    "std": ElementCost(ELEMENTWISE, 2, 1, basis="in"),
-    "var_mean": ElementCost(ELEMENTWISE, 2, 1, basis="in"),
-    "std_mean": ElementCost(ELEMENTWISE, 2, 1, basis="in"),
-    "norm": ElementCost(ELEMENTWISE, 1, 1, basis="in"),
-    "linalg_vector_norm": ElementCost(ELEMENTWISE, 1, 1, basis="in"),
-    "logsumexp": ElementCost(ELEMENTWISE, 3, 1, basis="in"),
-}
+        def handle(func, args, kwargs, layer):
+            out = func(*args, **kwargs)
+            c = cost
+            if training_arg is not None and len(args) > training_arg and not args[training_arg]:
+                c = eval_cost
+            n = args[0].numel()
+            add_other(layer, c.column, c.adds * n, c.mults * n)
+            return out
 
-FREE_OPS = frozenset(
-    {
-        # views and layout
-        "view",
-        "_unsafe_view",
-        "reshape",
-        "_reshape_alias",
-        "t",
-        "transpose",
-        "permute",
-        "expand",
-        "squeeze",
-        "unsqueeze",
-        "flatten",
-        "unflatten",
-        "split",
-        "split_with_sizes",
-        "chunk",
-        "unbind",
-        "select",
-        "slice",
-        "narrow",
-        "as_strided",
-        "alias",
-        "detach",
-        "view_as_real",
-        "view_as_complex",
-        "diagonal",
-        "movedim",
-        "unfold",
-        # copies, casts and data movement
-        "clone",
-        "copy",
-        "_to_copy",
-        "contiguous",
-        "cat",
-        "stack",
-        "repeat",
-        "repeat_interleave",
-        "index",
-        "index_select",
-        "gather",
-        "masked_select",
-        "constant_pad_nd",
-        "flip",
-        "roll",
-        "tril",
-        "triu",
-        "one_hot",
-        "lift_fresh",
-        "lift_fresh_copy",
-        "_local_scalar_dense",
-        "set",
-        "resize",
-        "_has_compatible_shallow_copy_type",
-        "nonzero",
-        "embedding",
-        "index_put",
-        "scatter",
-        # creation and random draws (input generation, not network arithmetic)
-        "empty",
-        "empty_like",
-        "empty_strided",
-        "zeros",
-        "zeros_like",
-        "ones",
-        "ones_like",
-        "full",
-        "full_like",
-        "fill",
-        "zero",
-        "new_zeros",
-        "new_empty",
-        "new_empty_strided",
-        "new_ones",
-        "new_full",
-        "scalar_tensor",
-        "arange",
-        "linspace",
-        "rand",
-        "randn",
-        "rand_like",
-        "randn_like",
-        "randint",
-        "randint_like",
-        "randperm",
-        "bernoulli",
-        "uniform",
-        "normal",
-        "random",
-        "exponential",
-        # metadata queries
-        "size",
-        "sym_size",
-        "stride",
-        "sym_stride",
-        "numel",
-        "sym_numel",
-        "dim",
-        "is_contiguous",
-        "sym_is_contiguous",
-        "is_strides_like_format",
-        "is_non_overlapping_and_dense",
-        "storage_offset",
-        "sym_storage_offset",
-        "is_nonzero",
-        "is_same_size",
-        "equal",
-        "item",
-        "layout",
-        "device",
-    }
-)
+        return handle
 
 
-def base_name(packet_name: str) -> str:
-    """Op name without an in-place suffix: ``add_`` -> ``add``; dunder names are kept."""
-    if packet_name.endswith("_") and not packet_name.endswith("__"):
-        return packet_name[:-1]
-    return packet_name
+@dataclass(frozen=True)
+class Product:
+    """A (batched) matrix product, counted value-aware. ``form``: ``"mm"`` (``a, b`` first: mm, bmm,
+    mv), ``"addmm"`` (``bias, a, b``: addmm, baddbmm, addmv; the bias add is elementwise, a
+    non-unit alpha/beta a scale), ``"dot"`` (two vectors)."""
+
+    form: str = "mm"
+
+    def handler(self, ctx: CountContext, func) -> Handler:
+        counters, classifier = ctx.counters, ctx.classifier
+        biased, dot = self.form == "addmm", self.form == "dot"
+
+        def handle(func, args, kwargs, layer):
+            out = func(*args, **kwargs)
+            if biased:
+                a, b = args[1], args[2]
+                counters.add_other(layer, ELEMENTWISE, out.numel(), 0)
+                if kwargs.get("alpha", 1) != 1 or kwargs.get("beta", 1) not in (0, 1):
+                    counters.add_other(layer, SCALE, 0, out.numel())
+            else:
+                a, b = args[0], args[1]
+            if dot:
+                a, b = a.unsqueeze(0), b.unsqueeze(1)
+            if b.dim() == 1:  # mv / addmv
+                b = b.unsqueeze(1)
+            if a.dim() == 2:
+                a, b = a.unsqueeze(0), b.unsqueeze(0)
+            counters.add_synaptic(layer, matmul_record(a, b, classifier))
+            return out
+
+        return handle
+
+
+MATMUL, ADDMM, DOT = Product("mm"), Product("addmm"), Product("dot")
+
+
+class Convolution:
+    """``aten.convolution`` (any dimensionality, groups, padding, stride, dilation, transposed)."""
+
+    def handler(self, ctx: CountContext, func) -> Handler:
+        counters, classifier = ctx.counters, ctx.classifier
+
+        def handle(func, args, kwargs, layer):
+            out = func(*args, **kwargs)
+            x, w, bias, stride, padding, dilation, transposed = args[:7]
+            groups = args[8] if len(args) > 8 else kwargs.get("groups", 1)
+            record = conv_record(
+                x, w, tuple(out.shape[2:]), stride, padding, dilation, transposed, groups, classifier
+            )
+            counters.add_synaptic(layer, record)
+            if bias is not None:
+                counters.add_other(layer, ELEMENTWISE, out.numel(), 0)
+            return out
+
+        return handle
+
+
+CONV = Convolution()
+SOFTMAX_COST = ElementCost(SOFTMAX, 3, 2)
+
+
+class Attention:
+    """Fused attention ``softmax(Q K^T * scale + mask) V``: two products, softmax, scale, mask add.
+
+    The softmax output is taken as dense (never a spike tensor). Dropout is not counted.
+    """
+
+    def handler(self, ctx: CountContext, func) -> Handler:
+        counters, classifier = ctx.counters, ctx.classifier
+
+        def handle(func, args, kwargs, layer):
+            out = func(*args, **kwargs)
+            q, k, v = args[:3]
+            if k.shape[-3:-2] != q.shape[-3:-2] and k.dim() >= 3:  # grouped-query: repeat kv heads
+                rep = q.shape[-3] // k.shape[-3]
+                k, v = k.repeat_interleave(rep, dim=-3), v.repeat_interleave(rep, dim=-3)
+            length, dim, source = q.shape[-2], q.shape[-1], k.shape[-2]
+            batch = prod(q.shape[:-2])
+            qb = q.reshape(batch, length, dim)
+            kb = k.reshape(batch, source, dim).transpose(1, 2)
+            vb = v.reshape(batch, source, v.shape[-1])
+            counters.add_synaptic(layer, matmul_record(qb, kb, classifier))
+            counters.add_synaptic(layer, matmul_record(None, vb, classifier, a_shape=(batch, length, source)))
+            scores = batch * length * source
+            counters.add_other(layer, SOFTMAX, SOFTMAX_COST.adds * scores, SOFTMAX_COST.mults * scores)
+            counters.add_other(layer, SCALE, 0, scores)
+            positional_mask = args[3] if len(args) > 3 and isinstance(args[3], torch.Tensor) else None
+            if kwargs.get("attn_mask", positional_mask) is not None:
+                counters.add_other(layer, ELEMENTWISE, scores, 0)
+            return out
+
+        return handle
+
+
+SDPA = Attention()
+
+CountsFn = Callable[[tuple, dict, Any], Mapping[str, tuple[int, int]] | None]
+
+
+@dataclass(frozen=True)
+class CountFn:
+    """A user's rule: ``fn(args, kwargs, out) -> {column: (adds, mults)}`` (columns as
+    ``OTHER_COLUMNS``) or None for nothing; called after the op ran."""
+
+    fn: CountsFn
+
+    def handler(self, ctx: CountContext, func) -> Handler:
+        add_other, skip, fn = ctx.counters.add_other, ctx.skip_in_neuron, self.fn
+        name = getattr(fn, "__name__", type(fn).__name__)
+
+        def handle(func, args, kwargs, layer):
+            out = func(*args, **kwargs)
+            for column, (adds, mults) in (fn(args, kwargs, out) or {}).items():
+                if column not in OTHER_COLUMNS:
+                    raise SpikeprofError(
+                        f"rule {name} returned column {column!r}; valid: {', '.join(OTHER_COLUMNS)}"
+                    )
+                if not skip(column):
+                    add_other(layer, column, int(adds), int(mults))
+            return out
+
+        return handle
+
+
+def as_rule(rule: object):
+    """A rule object from what a user passed: one of this module's rule objects (anything with a
+    ``handler(ctx, func)`` method), or a plain callable ``fn(args, kwargs, out)`` (wrapped in ``CountFn``)."""
+    if callable(getattr(rule, "handler", None)):
+        return rule
+    if callable(rule):
+        return CountFn(rule)
+    raise SpikeprofError(
+        f"a counting rule must be a rule object (rules.FREE, rules.ElementCost, ...) or a callable "
+        f"(args, kwargs, out) -> {{column: (adds, mults)}}, got {type(rule).__name__}"
+    )

@@ -11,9 +11,10 @@ The user's own hooks still run, outside the wrapper: ops run by a hook count for
 (parent) module.
 
 Time steps. A spiking neuron's time index ``t`` is the number of time steps that neuron module
-has run since the current *sequence* started: one per call, or ``T`` for a call
-``neuron(current, num_steps=T)`` of a neuron class that sets ``spikeprof_multistep = True``
-(spikeprof's neurons; the output's first dimension then holds the T steps in time order).
+has run since the current *sequence* started: one per call, or ``T`` per call for a neuron
+with ``steps_per_call = T`` (an instance attribute, absent = 1: the neuron takes a
+time-batched current ``[T*B, ...]`` and returns spikes ``[T*B, ...]``, step t in rows
+``t*B .. (t+1)*B-1``; the profiler reads it at every call and counts each step as its own).
 With ``sequence="forward"`` (default) a sequence is one call of the root model: right for nets
 that loop over T inside ``forward`` and run each neuron's T steps in time order (spikeprof's
 nets, most snnTorch tutorials' ``Net.forward``). With ``sequence="manual"`` the caller marks
@@ -23,40 +24,106 @@ sequence starts with ``Profiler.new_sequence()``: right for a user loop
 
 from __future__ import annotations
 
+from collections.abc import Callable, Collection
+from typing import Any, Protocol
+
 from torch import nn
 
 ROOT_NAME = "(root)"
 
 
-class ScopeTracker:
-    """Module-name stack, per-module call counts and per-sequence neuron step counters."""
+class ModuleTable:
+    """The model's modules in ``named_modules()`` order, with their names (index = row)."""
 
-    def __init__(self, model: nn.Module, neuron_kinds: dict[int, str], sequence: str):
+    def __init__(self, model: nn.Module):
         self.modules: list[nn.Module] = []
         self.names: list[str] = []
         for name, module in model.named_modules():
             self.names.append(name or ROOT_NAME)
             self.modules.append(module)
-        self.neuron_kinds = neuron_kinds  # module index -> "binary" | "ternary"
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+
+class CallLog:
+    """Per-module call counts, root calls, and per-sequence neuron step counters (kept across sessions)."""
+
+    def __init__(self, n_modules: int, sequence: str):
         self.sequence = sequence
+        self.calls = [0] * n_modules
+        self.forwards = 0
+        self._steps = [0] * n_modules
+
+    def root_call(self) -> None:
+        self.forwards += 1
+        if self.sequence == "forward":
+            self._steps = [0] * len(self.calls)
+
+    def new_sequence(self) -> None:
+        """Start a new sequence: every neuron's next call is time step 0."""
+        self._steps = [0] * len(self.calls)
+
+    def next_step(self, index: int, steps: int = 1) -> int:
+        """Time index of this call of neuron ``index`` (its first step; advance by ``steps``)."""
+        t = self._steps[index]
+        self._steps[index] = t + steps
+        return t
+
+
+class ScopeStack:
+    """The running modules (indices, innermost last) and how many spiking neurons enclose the top."""
+
+    __slots__ = ("stack", "neuron_depth")
+
+    def __init__(self):
         self.stack: list[int] = []
         self.neuron_depth = 0  # > 0 while inside a spiking neuron (its ops are membrane updates)
-        # Called with True when the innermost running module becomes a spiking neuron, False when
-        # it stops being one: lets the profiler stop intercepting a neuron's own (uncounted) ops.
-        self.on_neuron_scope = None
-        self.on_neuron_output = None  # called as (index, output, num_steps or None) when a neuron returns
-        # Leaf fast path (see ``dispatch``): modules whose calls may be counted from their input.
-        self.leaf_indices: frozenset[int] = frozenset()
-        self.on_leaf_enter = None  # called as (index, module, args) -> bool (True: counted)
-        self.on_leaf_exit = None  # called after a leaf call that was counted returns (or raises)
-        self.calls = [0] * len(self.names)
-        self.forwards = 0
-        self._steps = [0] * len(self.names)
+
+
+class Gate(Protocol):
+    """What the wrappers tell the dispatch mode (``dispatch.CountingMode``)."""
+
+    def suspend(self, inside_neuron: bool) -> None: ...
+
+    def enter_leaf(self, index: int, module: nn.Module, args: tuple) -> bool: ...
+
+    def exit_leaf(self) -> None: ...
+
+
+NeuronSink = Callable[[int, nn.Module, Any], None]
+
+
+class ScopeTracker:
+    """Wraps every module's ``forward`` for one profiling session.
+
+    ``gate``: told when the innermost module becomes / stops being a spiking neuron (so the mode
+    stops intercepting a neuron's own, uncounted ops) and asked to count ``leaves`` (module
+    indices with a module rule) on entry. ``on_neuron_output(index, module, output)``: called
+    when a neuron returns, while still suspended.
+    """
+
+    def __init__(
+        self,
+        table: ModuleTable,
+        log: CallLog,
+        scope: ScopeStack,
+        neurons: Collection[int],
+        *,
+        gate: Gate,
+        leaves: Collection[int],
+        on_neuron_output: NeuronSink,
+    ):
+        self.table, self.log, self.scope = table, log, scope
+        self.neurons = frozenset(neurons)
+        self.gate = gate
+        self.leaves = frozenset(leaves)
+        self.on_neuron_output = on_neuron_output
         self._patched: list[tuple[nn.Module, object]] = []  # (module, its own instance forward)
 
     def attach(self) -> None:
         """Wrap every module's ``forward`` (called on entering the profiler)."""
-        for index, module in enumerate(self.modules):
+        for index, module in enumerate(self.table.modules):
             own = module.__dict__.get("forward", _MISSING)  # an instance-level forward of its own
             module.forward = self._wrap(index, module, module.forward)
             self._patched.append((module, own))
@@ -68,56 +135,44 @@ class ScopeTracker:
             else:
                 module.__dict__["forward"] = own
         self._patched.clear()
-        self.stack.clear()
-        self.neuron_depth = 0
-
-    def new_sequence(self) -> None:
-        """Start a new sequence: every neuron's next call is time step 0."""
-        self._steps = [0] * len(self.names)
-
-    def next_step(self, index: int, steps: int = 1) -> int:
-        """Time index of this call of neuron ``index`` (its first step; advance by ``steps``)."""
-        t = self._steps[index]
-        self._steps[index] = t + steps
-        return t
+        self.scope.stack.clear()
+        self.scope.neuron_depth = 0
 
     def _wrap(self, index: int, module: nn.Module, forward):
-        is_neuron = index in self.neuron_kinds
+        is_neuron = index in self.neurons
         is_root = index == 0
-        is_leaf = index in self.leaf_indices
-        multistep = is_neuron and getattr(type(module), "spikeprof_multistep", False)
-        neurons = self.neuron_kinds
-        stack = self.stack
+        is_leaf = index in self.leaves
+        neurons, scope, stack, log = self.neurons, self.scope, self.scope.stack, self.log
+        calls = log.calls
+        suspend, enter_leaf, exit_leaf = self.gate.suspend, self.gate.enter_leaf, self.gate.exit_leaf
+        record = self.on_neuron_output
 
         def call(*args, **kwargs):
             if is_root and not stack:
-                self.forwards += 1
-                if self.sequence == "forward":
-                    self._steps = [0] * len(self.names)
+                log.root_call()
             parent_is_neuron = bool(stack) and stack[-1] in neurons
             stack.append(index)
-            self.calls[index] += 1
+            calls[index] += 1
             if is_neuron:
-                self.neuron_depth += 1
-            if is_neuron != parent_is_neuron and self.on_neuron_scope is not None:
-                self.on_neuron_scope(is_neuron)
-            counted = is_leaf and not kwargs and self.on_leaf_enter(index, module, args)
+                scope.neuron_depth += 1
+            if is_neuron != parent_is_neuron:
+                suspend(is_neuron)
+            counted = is_leaf and not kwargs and enter_leaf(index, module, args)
             output = None
             try:
                 output = forward(*args, **kwargs)
             finally:
                 if counted:
-                    self.on_leaf_exit()
-                if is_neuron and output is not None and self.on_neuron_output is not None:
-                    # Still suspended: its ops are not counted. A multi-step call ran num_steps steps.
-                    self.on_neuron_output(index, output, kwargs.get("num_steps") if multistep else None)
+                    exit_leaf()
+                if is_neuron and output is not None:
+                    record(index, module, output)  # still suspended: its ops are not counted
                 if stack and stack[-1] == index:
                     stack.pop()
                     if is_neuron:
-                        self.neuron_depth -= 1
+                        scope.neuron_depth -= 1
                     parent_is_neuron = bool(stack) and stack[-1] in neurons
-                    if is_neuron != parent_is_neuron and self.on_neuron_scope is not None:
-                        self.on_neuron_scope(parent_is_neuron)
+                    if is_neuron != parent_is_neuron:
+                        suspend(parent_is_neuron)
             return output
 
         call.__wrapped__ = forward

@@ -34,6 +34,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from functools import lru_cache
 from math import prod
+from typing import NamedTuple
 
 import torch
 
@@ -111,16 +112,62 @@ def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int
     return role, (bad, _sum(nz, dims, per_output)), "reduced"
 
 
+class MatmulKey(NamedTuple):
+    """Group key of a product ``(batch, m, k) @ (batch, k, n)``: records with equal keys fold together."""
+
+    kind: str  # "mm"
+    a_role: int
+    b_role: int
+    shape: tuple[int, int, int, int]  # batch, m, k, n
+    a_form: str  # "copy" or "reduced"
+    b_form: str
+    a_dtype: object
+    b_dtype: object
+    device: torch.device
+
+
+class ConvKey(NamedTuple):
+    """Group key of a convolution (x: input, w: weight)."""
+
+    kind: str  # "conv"
+    a_role: int
+    b_role: int
+    x_shape: tuple[int, ...]
+    w_shape: tuple[int, ...]
+    out_spatial: tuple[int, ...]
+    stride: tuple[int, ...]
+    padding: tuple[int, ...]
+    dilation: tuple[int, ...]
+    transposed: bool
+    groups: int
+    a_form: str
+    b_form: str
+    a_dtype: object
+    b_dtype: object
+    device: torch.device
+
+
+class SynapticRecord(NamedTuple):
+    """One synaptic op: its group key, host integers, and the pending operand values (or None)."""
+
+    key: MatmulKey | ConvKey
+    dense: int  # dense MACs
+    a_mult: int  # ACs per unit of ``a_work`` when only A is a spike operand
+    b_mult: int
+    in_numel: int  # elements of the activation (non-parameter) operands
+    a_pending: object
+    b_pending: object
+
+
 def matmul_record(
     a: torch.Tensor | None,
     b: torch.Tensor,
     classifier: OperandClassifier,
     *,
     a_shape: tuple[int, int, int] | None = None,
-) -> tuple[tuple, int, int, int, int, object, object]:
+) -> SynapticRecord:
     """Record of a batched product ``(batch, m, k) @ (batch, k, n)``; ``a=None``: dense, ``a_shape``.
 
-    Returns ``(group key, dense MACs, a_mult, b_mult, input numel, pending a, pending b)``.
     Both operands possibly spikes: the coincidences need non-zeros of A per (batch, k) (sum over
     m) and of B per (batch, k) (sum over n); else each operand's total.
     """
@@ -132,8 +179,8 @@ def matmul_record(
     ra, pa, fa = _side(a, classifier, (1,) if both else None, True)
     rb, pb, fb = _side(b, classifier, (2,) if both else None, True)
     in_numel = (a.numel() if ra == INPUT else 0) + (b.numel() if rb == INPUT else 0)
-    key = ("mm", ra, rb, (batch, m, k, n), fa, fb, _pending_dtype(pa), _pending_dtype(pb), b.device)
-    return key, batch * m * k * n, n, m, in_numel, pa, pb
+    key = MatmulKey("mm", ra, rb, (batch, m, k, n), fa, fb, _pending_dtype(pa), _pending_dtype(pb), b.device)
+    return SynapticRecord(key, batch * m * k * n, n, m, in_numel, pa, pb)
 
 
 def _pending_dtype(p):
@@ -207,7 +254,7 @@ def conv_record(
     transposed: bool,
     groups: int,
     classifier: OperandClassifier,
-) -> tuple[tuple, int, int, int, int, torch.Tensor | None, torch.Tensor | None]:
+) -> SynapticRecord:
     """Record of ``aten.convolution`` (any dimensionality, groups, padding, stride, dilation).
 
     Dense MACs follow fvcore/``FlopCounterMode`` (padding positions included): output size x
@@ -227,7 +274,7 @@ def conv_record(
     rw, aw, fw = _side(w, classifier, None, not both)
     uses_per_weight = x.shape[0] * prod(in_spatial if transposed else out_spatial)
     in_numel = (x.numel() if rx == INPUT else 0) + (w.numel() if rw == INPUT else 0)
-    key = (
+    key = ConvKey(
         "conv",
         rx,
         rw,
@@ -245,7 +292,7 @@ def conv_record(
         _pending_dtype(aw),
         x.device,
     )
-    return key, dense, out_channels_per_group, uses_per_weight, in_numel, ax, aw
+    return SynapticRecord(key, dense, out_channels_per_group, uses_per_weight, in_numel, ax, aw)
 
 
 def _mask_coincidences(
@@ -295,24 +342,23 @@ def _side_terms(pending: list, role: int, form: str, shape: tuple[int, ...], dim
     return bad, summed, nz
 
 
-def fold_group(key: tuple, a_pending: list, b_pending: list) -> tuple[torch.Tensor, ...]:
+def fold_group(key: MatmulKey | ConvKey, a_pending: list, b_pending: list) -> tuple[torch.Tensor, ...]:
     """Terms of the R records of one group, each a float64 (R,) tensor:
     ``a_bad, b_bad, a_work, b_work, ab_work, input_nnz``.
 
     ``*_bad`` is 0 iff that operand is a spike tensor; ``*_work`` times the host ``*_mult`` is
     its ACs if it is the only spike operand; ``ab_work`` is the ACs (coincidences) if both are.
     """
-    kind, ra, rb = key[:3]
+    ra, rb, device = key.a_role, key.b_role, key.device
     r = len(a_pending) if ra != DENSE else len(b_pending)
-    device = key[-1]
     zero = torch.zeros(r, dtype=torch.float64, device=device)
     one = torch.ones(r, dtype=torch.float64, device=device)
     a_bad = b_bad = one
     a_work = b_work = ab_work = in_nnz = a_nnz = zero
     both = ra != DENSE and rb != DENSE
-    if kind == "mm":
-        batch, m, k, n = key[3]
-        fa, fb = key[4], key[5]
+    if isinstance(key, MatmulKey):
+        batch, m, k, n = key.shape
+        fa, fb = key.a_form, key.b_form
         if ra != DENSE:
             a_bad, a_sum, _ = _side_terms(a_pending, ra, fa, (batch, m, k), (1,) if both else None)
         if rb != DENSE:
@@ -327,7 +373,10 @@ def fold_group(key: tuple, a_pending: list, b_pending: list) -> tuple[torch.Tens
                 b_work = b_sum
         a_nnz = a_work
     else:
-        x_shape, w_shape, out_spatial, stride, padding, dilation, transposed, groups, fx, fw = key[3:13]
+        x_shape, w_shape, out_spatial = key.x_shape, key.w_shape, key.out_spatial
+        stride, padding, dilation = key.stride, key.padding, key.dilation
+        transposed, groups = key.transposed, key.groups
+        fx, fw = key.a_form, key.b_form
         nz_x = nz_w = None
         if ra != DENSE:
             # positions: (R, spatial...) non-zeros per input position

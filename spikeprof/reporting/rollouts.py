@@ -9,6 +9,7 @@ from torch import nn
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import ProfileResult, profile
+from spikeprof.reporting.net_rules import MODULE_RULES
 from spikeprof.rl.rollout import EpisodeStats, greedy_policy, run_episodes, summarize
 
 
@@ -59,7 +60,8 @@ def profile_rollouts(
     """
     policy = greedy_policy(model, device=device, seed=seed)
     try:
-        with profile(policy.model) as prof:
+        # spikeprof's nets run every neuron's T steps inside one forward: "forward" sequences.
+        with profile(policy.model, sequence="forward", module_rules=MODULE_RULES) as prof:
             stats = run_episodes(policy, scenario, preset, episodes, seed, progress=progress)
     finally:
         policy.release()

@@ -115,6 +115,18 @@ def _attention_one_step(attn, xq: torch.Tensor, xkv: torch.Tensor) -> torch.Tens
 
 def stepwise_q_values(model, spikes: dict[str, torch.Tensor]) -> torch.Tensor:
     """Reference spiking MM-DQN: every layer one time step at a time, Q = sum of head outputs."""
+    neurons = list(spiking_neurons(model))
+    saved = [n.steps_per_call for n in neurons]
+    for neuron in neurons:
+        neuron.steps_per_call = 1  # the reference calls every neuron once per step
+    try:
+        return _stepwise_q_values(model, spikes)
+    finally:
+        for neuron, steps in zip(neurons, saved, strict=True):
+            neuron.steps_per_call = steps
+
+
+def _stepwise_q_values(model, spikes: dict[str, torch.Tensor]) -> torch.Tensor:
     T = model.num_steps
     reset_neurons(model)
     steps = {name: s.unflatten(0, (T, -1)) for name, s in spikes.items()}
@@ -160,12 +172,13 @@ def test_spiking_nets_run_each_neuron_for_T_steps_and_emit_only_valid_spikes(var
     torch.manual_seed(2)
     space = obs_space("cpu")
     model = build(variant, space)
-    calls: Counter[str] = Counter()  # time steps run, per neuron (a multi-step call runs num_steps)
+    calls: Counter[str] = Counter()  # time steps run, per neuron (a call runs steps_per_call steps)
     values: dict[str, set[float]] = {}
     names = {module: name for name, module in model.named_modules()}
 
     def record(module, args, kwargs, out):
-        calls[names[module]] += kwargs.get("num_steps", 1)
+        assert not kwargs  # the multi-step protocol is the steps_per_call attribute, not a keyword
+        calls[names[module]] += getattr(module, "steps_per_call", 1)
         values.setdefault(names[module], set()).update(out[0].unique().tolist())
 
     neurons = list(spiking_neurons(model))

@@ -9,6 +9,7 @@ import snntorch as snn
 import torch
 from torch import nn
 
+from spikeprof.errors import SpikeprofError
 from spikeprof.nets.encoding import BernoulliRateEncoder, seed_encoders
 from spikeprof.nets.neurons import (
     DEFAULT_BETA,
@@ -175,20 +176,49 @@ def test_step_over_time_calls_a_per_step_neuron_once_per_step_in_order():
 
 @pytest.mark.parametrize(
     "make",
-    [lambda: BinaryLeaky(beta=0.7, threshold=0.5), lambda: TernaryLeaky(beta=0.7)],
+    [
+        lambda steps=1: BinaryLeaky(beta=0.7, threshold=0.5, steps_per_call=steps),
+        lambda steps=1: TernaryLeaky(beta=0.7, steps_per_call=steps),
+    ],
     ids=["binary", "ternary"],
 )
 def test_multi_step_call_equals_one_call_per_step(make):
     T, B = 5, 3
     current = torch.randn(T * B, 4, generator=torch.Generator().manual_seed(0)) * 2
-    stepwise, multistep = make(), make()
+    stepwise, multistep = make(), make(T)
     expected = torch.cat([stepwise(step)[0] for step in current.split(B)])
-    spikes, mem = multistep(current, num_steps=T)
+    spikes, mem = multistep(current)
     assert torch.equal(spikes, expected) and expected.abs().sum() > 0
     assert torch.equal(mem, stepwise.mem)
-    assert torch.equal(step_over_time(make(), current, T), expected)
+    assert torch.equal(step_over_time(make(T), current, T), expected)  # one call
+    assert torch.equal(step_over_time(make(), current, T), expected)  # T calls
     with pytest.raises(ValueError, match="not a multiple of num_steps"):
-        make()(current, num_steps=4)
+        make(4)(current)
+    with pytest.raises(SpikeprofError, match="steps_per_call=4 steps per call, not 1 or 5"):
+        step_over_time(make(4), current, T)
+    with pytest.raises(SpikeprofError, match="steps_per_call must be a positive int"):
+        make(0)
+
+
+def test_step_over_time_makes_one_call_of_a_neuron_with_steps_per_call_T():
+    neuron = BinaryLeaky(beta=0.5, steps_per_call=3)
+    calls = []
+    neuron.register_forward_hook(lambda mod, args, out: calls.append(args[0].shape))
+    spikes = step_over_time(neuron, torch.full((6, 2), 2.0), 3)
+    assert calls == [(6, 2)] and spikes.shape == (6, 2) and spikes.sum() == 12
+
+
+def test_explicit_membrane_recomputes_the_reset_for_both_neurons():
+    # mem 1.5 was over threshold: the next step subtracts the threshold (reset by the last spike).
+    binary, ternary = BinaryLeaky(beta=0.5, threshold=1.0), TernaryLeaky(beta=0.5)
+    spk, mem = binary(torch.tensor([0.2]), torch.tensor([1.5]))
+    torch.testing.assert_close(mem, torch.tensor([0.2 + 0.75 - 1.0]))
+    spk, mem = ternary(torch.tensor([0.0, 0.0]), torch.tensor([1.5, -5.0]))
+    torch.testing.assert_close(mem, torch.tensor([0.75 - 1.0, -2.5 + 4.0]))
+
+
+def test_binary_leaky_state_dict_keys_are_snn_leakys():
+    assert set(BinaryLeaky(steps_per_call=5).state_dict()) == set(snn.Leaky(beta=0.5).state_dict())
 
 
 def test_rate_encoder_is_reproducible_from_a_seed_and_has_the_right_rate():

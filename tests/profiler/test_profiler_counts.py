@@ -415,6 +415,7 @@ def _leaf_cases():
 @pytest.mark.parametrize("case", _leaf_cases(), ids=lambda c: c[0])
 def test_entry_time_leaf_counts_equal_the_aten_path(case, monkeypatch):
     from spikeprof.profiler.dispatch import CountingMode
+    from spikeprof.reporting.net_rules import MODULE_RULES
 
     taken = []
     enter_leaf = CountingMode.enter_leaf
@@ -426,14 +427,14 @@ def test_entry_time_leaf_counts_equal_the_aten_path(case, monkeypatch):
     monkeypatch.setattr(CountingMode, "enter_leaf", spy)
     _, module, x = case
     module.eval()
-    # A plain subclass with no opt-in takes the aten path (every op dispatched and counted).
-    aten_cls = type("AtenPath" + type(module).__name__, (type(module),), {"spikeprof_leaf": None})
+    # A plain subclass has no module rule (rules are by exact class): the aten path counts it.
+    aten_cls = type("AtenPath" + type(module).__name__, (type(module),), {})
     twin = aten_cls.__new__(aten_cls)
     twin.__dict__.update(module.__dict__)
     results = []
     for m in (module, twin):
         model = nn.Sequential(m)
-        with torch.no_grad(), profile(model) as prof:
+        with torch.no_grad(), profile(model, module_rules=MODULE_RULES) as prof:
             model(x)
         results.append(prof.result().layer("0"))
     fast, aten = results
@@ -442,31 +443,49 @@ def test_entry_time_leaf_counts_equal_the_aten_path(case, monkeypatch):
     assert fast.synaptic_ops + fast.other_ops > 0  # something was counted
 
 
-def test_leaf_opt_in_with_an_unknown_rule_is_a_clear_error():
-    class Odd(nn.Linear):
-        spikeprof_leaf = "attention"
+def test_spikeprof_nets_carry_no_profiler_bookkeeping():
+    from spikeprof.nets.attention import TokenBatchNorm
+    from spikeprof.nets.encoding import BernoulliRateEncoder
+    from spikeprof.nets.neurons import BinaryLeaky, TernaryLeaky
 
-    with pytest.raises(SpikeprofError, match="spikeprof_leaf"):
-        with profile(nn.Sequential(Odd(2, 2))):
-            pass
+    for cls in (TokenBatchNorm, BernoulliRateEncoder, BinaryLeaky, TernaryLeaky):
+        assert not [name for name in dir(cls) if name.startswith("spikeprof")], cls
 
 
-def test_custom_leaf_needs_a_counts_method_and_no_children():
-    class NoMethod(nn.Module):
-        spikeprof_leaf = "custom"
+def test_a_bad_module_rule_is_a_clear_error():
+    with pytest.raises(SpikeprofError, match="module rule for Linear must be"):
+        profile(nn.Sequential(nn.Linear(2, 2)), module_rules={nn.Linear: "batch_norm"})
+    with pytest.raises(SpikeprofError, match="module_rules keys must be nn.Module classes"):
+        profile(nn.Sequential(nn.Linear(2, 2)), module_rules={"Linear": lambda m, x: None})
 
-        def forward(self, x):
-            return x * 2
 
-    class WithChild(NoMethod):
+def test_custom_module_rule_needs_a_module_without_children():
+    class WithChild(nn.Module):
         def __init__(self):
             super().__init__()
             self.fc = nn.Linear(2, 2)
 
-        def spikeprof_counts(self, x):
-            return {"scale": (0, x.numel())}
+        def forward(self, x):
+            return self.fc(x) * 2
 
-    for module in (NoMethod(), WithChild()):
-        with pytest.raises(SpikeprofError, match="spikeprof_counts method and no child modules"):
-            with profile(nn.Sequential(module)):
-                pass
+    with pytest.raises(SpikeprofError, match="has child modules"):
+        profile(nn.Sequential(WithChild()), module_rules={WithChild: lambda m, x: {"scale": (0, x.numel())}})
+
+
+def test_custom_module_rule_counts_on_entry_and_none_takes_the_aten_path():
+    class Double(nn.Module):
+        def forward(self, x):
+            return x * 2
+
+    x = torch.ones(3, 4)
+    counts = []
+    for rule in (lambda m, x: {"scale": (0, 5 * x.numel())}, lambda m, x: None):
+        model = nn.Sequential(Double())
+        with torch.no_grad(), profile(model, module_rules={Double: rule}) as prof:
+            model(x)
+        counts.append(prof.result().layer("0").scale_ops)
+    assert counts == [5 * 12, 12]  # the rule's count; declined: the aten mul by a scalar, 1 per element
+    with pytest.raises(SpikeprofError, match="returned column 'flops'"):
+        model = nn.Sequential(Double())
+        with torch.no_grad(), profile(model, module_rules={Double: lambda m, x: {"flops": (1, 1)}}):
+            model(x)

@@ -125,12 +125,12 @@ class TimeLoop(nn.Module):
         super().__init__()
         self.multistep, self.num_steps = multistep, num_steps
         self.fc = nn.Linear(3, 6)
-        self.lif = BinaryLeaky(beta=0.8, threshold=0.6)
+        self.lif = BinaryLeaky(beta=0.8, threshold=0.6, steps_per_call=num_steps if multistep else 1)
 
     def forward(self, x):
         current = self.fc(x.repeat(self.num_steps, 1))
         if self.multistep:
-            return self.lif(current, num_steps=self.num_steps)[0]
+            return self.lif(current)[0]
         return torch.cat([self.lif(step)[0] for step in current.split(x.shape[0])])
 
 
@@ -154,9 +154,33 @@ def test_multi_step_neuron_call_profiles_like_one_call_per_step():
 
 def test_multi_step_neuron_returning_the_wrong_shape_is_a_clear_error():
     class Broken(BinaryLeaky):
-        def forward(self, input_, mem=None, *, num_steps=None):
+        def forward(self, input_, mem=None):
             return torch.zeros(3, 2), None  # 3 rows cannot hold 2 steps of the same size
 
-    model = nn.Sequential(Broken())
-    with torch.no_grad(), profile(model), pytest.raises(SpikeprofError, match="num_steps=2"):
-        model[0](torch.zeros(4, 2), num_steps=2)
+    model = nn.Sequential(Broken(steps_per_call=2))
+    with torch.no_grad(), profile(model), pytest.raises(SpikeprofError, match="steps_per_call=2"):
+        model(torch.zeros(4, 2))
+
+
+def test_any_module_with_steps_per_call_is_read_at_every_call():
+    class Stacked(nn.Module):
+        """A user's neuron of its own: emits a fixed pattern for ``steps_per_call`` steps of 2 neurons."""
+
+        spike_kind = "binary"
+
+        def __init__(self):
+            super().__init__()
+            self.steps_per_call = 3
+
+        def forward(self, x):
+            return torch.tensor([[1.0, 0.0], [1.0, 1.0], [0.0, 0.0]][: self.steps_per_call])
+
+    model = nn.Sequential(Stacked())
+    with torch.no_grad(), profile(model) as prof:
+        model(torch.zeros(1))
+        model[0].steps_per_call = 1  # changed between calls: the next call is one step
+        model(torch.zeros(1))
+    layer = prof.result().layer("0")
+    assert layer.calls == 2 and layer.neuron_steps == 4
+    assert [(s.t, s.neuron_outputs, s.spikes_pos) for s in layer.steps] == [(0, 4, 2), (1, 2, 2), (2, 2, 0)]
+
