@@ -28,6 +28,7 @@ import spikeprof
 from spikeprof import checkpoint, nets
 from spikeprof.nets.encoding import seed_encoders
 from spikeprof.profiler import profile
+from spikeprof.reporting.net_rules import MODULE_RULES
 from spikeprof.rl.rollout import greedy_policy, run_episodes
 
 # CPU time of this process: far less sensitive than wall time to other jobs on a shared machine.
@@ -65,7 +66,7 @@ def timed_rollouts(model, scenario, preset, episodes, seed, profiled: bool, env)
     policy = TimedPolicy(greedy_policy(model, seed=seed))
     start = CLOCK()
     if profiled:
-        with profile(model) as prof:
+        with profile(model, sequence="forward", module_rules=MODULE_RULES) as prof:
             stats = run_episodes(policy, scenario, preset, episodes, seed, env=env)
         prof.result()
     else:
@@ -90,7 +91,7 @@ def collect_observations(model, scenario, preset, seed, env, limit):
 def spikeprof_counts(model, observations, seed):
     seed_encoders(model, seed)
     start = CLOCK()
-    with torch.no_grad(), profile(model) as prof:
+    with torch.no_grad(), profile(model, sequence="forward", module_rules=MODULE_RULES) as prof:
         for obs in observations:
             model(obs)
         result = prof.result()
