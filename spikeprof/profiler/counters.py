@@ -21,7 +21,8 @@ import torch
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import rules
-from spikeprof.profiler.synaptic import FLOAT32_EXACT, SynapticRecord, finalise, fold_group
+from spikeprof.profiler.records import SynapticRecord
+from spikeprof.profiler.synaptic import FLOAT32_EXACT, finalise, fold_group
 
 FOLD_EVERY = 2048  # pending records (synaptic ops + neuron calls)
 FOLD_BYTES = 64 * 2**20  # pending held tensors, bytes

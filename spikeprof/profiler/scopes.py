@@ -15,11 +15,13 @@ has run since the current *sequence* started: one per call, or ``T`` per call fo
 with ``steps_per_call = T`` (an instance attribute, absent = 1: the neuron takes a
 time-batched current ``[T*B, ...]`` and returns spikes ``[T*B, ...]``, step t in rows
 ``t*B .. (t+1)*B-1``; the profiler reads it at every call and counts each step as its own).
-With ``sequence="forward"`` (default) a sequence is one call of the root model: right for nets
-that loop over T inside ``forward`` and run each neuron's T steps in time order (spikeprof's
-nets, most snnTorch tutorials' ``Net.forward``). With ``sequence="manual"`` the caller marks
-sequence starts with ``Profiler.new_sequence()``: right for a user loop
-``for t in range(T): spk, mem = net(x[t])`` that calls the root once per step.
+With ``sequence="forward"`` (also the default, ``None``) a sequence is one call of the root
+model: right for nets that loop over T inside ``forward`` and run each neuron's T steps in time
+order (spikeprof's nets, most snnTorch tutorials' ``Net.forward``). Under the default the
+profiler warns on exit when the model looks stepped by hand: several root calls and every
+neuron ran exactly one time step per root call (so all were time step 0). With
+``sequence="manual"`` the caller marks sequence starts with ``Profiler.new_sequence()``: right
+for a user loop ``for t in range(T): spk, mem = net(x[t])`` that calls the root once per step.
 """
 
 from __future__ import annotations

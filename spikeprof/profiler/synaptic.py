@@ -34,9 +34,10 @@ from __future__ import annotations
 from collections.abc import Iterable
 from functools import lru_cache
 from math import prod
-from typing import NamedTuple
 
 import torch
+
+from spikeprof.profiler.records import ConvKey, MatmulKey, SynapticRecord
 
 FLOAT32_EXACT = 2**24  # float32 sums of 0/1 values are exact below this many elements
 
@@ -110,53 +111,6 @@ def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int
         bad = torch.addcmul(a, nz, a.amax(), value=-1).sum().double()
     per_output = a.numel() if dims is None else prod(a.shape[d] for d in dims)
     return role, (bad, _sum(nz, dims, per_output)), "reduced"
-
-
-class MatmulKey(NamedTuple):
-    """Group key of a product ``(batch, m, k) @ (batch, k, n)``: records with equal keys fold together."""
-
-    kind: str  # "mm"
-    a_role: int
-    b_role: int
-    shape: tuple[int, int, int, int]  # batch, m, k, n
-    a_form: str  # "copy" or "reduced"
-    b_form: str
-    a_dtype: object
-    b_dtype: object
-    device: torch.device
-
-
-class ConvKey(NamedTuple):
-    """Group key of a convolution (x: input, w: weight)."""
-
-    kind: str  # "conv"
-    a_role: int
-    b_role: int
-    x_shape: tuple[int, ...]
-    w_shape: tuple[int, ...]
-    out_spatial: tuple[int, ...]
-    stride: tuple[int, ...]
-    padding: tuple[int, ...]
-    dilation: tuple[int, ...]
-    transposed: bool
-    groups: int
-    a_form: str
-    b_form: str
-    a_dtype: object
-    b_dtype: object
-    device: torch.device
-
-
-class SynapticRecord(NamedTuple):
-    """One synaptic op: its group key, host integers, and the pending operand values (or None)."""
-
-    key: MatmulKey | ConvKey
-    dense: int  # dense MACs
-    a_mult: int  # ACs per unit of ``a_work`` when only A is a spike operand
-    b_mult: int
-    in_numel: int  # elements of the activation (non-parameter) operands
-    a_pending: object
-    b_pending: object
 
 
 def matmul_record(
