@@ -27,8 +27,9 @@ MM-DQN (Section 4, Appendix C; choices where the paper's text and the authors' c
 Spiking nets: the /255 image is Bernoulli rate-coded (``spikeprof.nets.encoding``), every ReLU is a
 binary LIF (``spikeprof.nets.neurons``: beta = exp(-1/tau_m), tau_m = 2, threshold 1, subtractive
 reset, arctangent surrogate); stateless layers run on all T steps at once (``[T*B, ...]``) and
-each per-step neuron is called T times in time order; all neuron state is reset at the start
-of every forward.
+each neuron runs its T steps in time order in one call (``steps_per_call = T``, see
+``spikeprof.nets.neurons``; TTSA's attention-map neuron one step per call); all neuron state is
+reset at the start of every forward.
 
 Uni-modal DQN (Mnih et al. 2015): conv 32 k8 s4, 64 k4 s2, 64 k3 s1, ReLU, FC 512, 5 actions;
 ``dqn-4frame`` reads ``bev_stack`` (4 frames), ``dqn-1frame`` reads one ``bev`` frame.
