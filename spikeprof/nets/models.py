@@ -38,7 +38,7 @@ Uni-modal DQN (Mnih et al. 2015): conv 32 k8 s4, 64 k4 s2, 64 k3 s1, ReLU, FC 51
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import torch
@@ -69,27 +69,38 @@ INPUT_KEYS = {
 """Observation keys each variant reads (the env computes only these)."""
 
 
-def _check_uint8(obs: Mapping[str, torch.Tensor], keys: Sequence[str]) -> None:
-    for key in keys:
-        if key not in obs:
-            raise SpikeprofError(f"observation has no {key!r}; this network reads {', '.join(keys)}")
-        if obs[key].dtype != torch.uint8:
-            raise SpikeprofError(
-                f"observation {key!r} must be the env's raw uint8 image, got {obs[key].dtype}"
-            )
+class QNetwork(nn.Module):
+    """What every Q-network here has: its ``variant``, its plain-Python ``config`` (enough to rebuild
+    it, see ``spikeprof.nets.variants``), the observation keys it reads and T (``num_steps``, 1 for
+    non-spiking nets); ``forward(obs)`` takes the env's raw uint8 images."""
 
-
-class MMDQN(nn.Module):
-    """Multi-modal DQN (``ann``) or its spiking version (``ssa`` / ``ttsa``); see the module doc."""
-
-    def __init__(self, variant: str, config: Mapping[str, Any]):
+    def __init__(self, variant: str, config: Mapping[str, Any], num_steps: int = 1):
         super().__init__()
         self.variant = variant
         self.config = dict(config)
         self.input_keys = INPUT_KEYS[variant]
-        cfg = self.config
+        self.num_steps = num_steps
+
+    def check_obs(self, obs: Mapping[str, torch.Tensor]) -> None:
+        """Refuse an observation without this network's keys, or not the env's raw uint8 images."""
+        for key in self.input_keys:
+            if key not in obs:
+                raise SpikeprofError(
+                    f"observation has no {key!r}; this network reads {', '.join(self.input_keys)}"
+                )
+            if obs[key].dtype != torch.uint8:
+                raise SpikeprofError(
+                    f"observation {key!r} must be the env's raw uint8 image, got {obs[key].dtype}"
+                )
+
+
+class MMDQN(QNetwork):
+    """Multi-modal DQN (``ann``) or its spiking version (``ssa`` / ``ttsa``); see the module doc."""
+
+    def __init__(self, variant: str, config: Mapping[str, Any]):
         spiking = variant in SPIKING_VARIANTS
-        self.num_steps = int(cfg["num_steps"]) if spiking else 1
+        super().__init__(variant, config, int(config["num_steps"]) if spiking else 1)
+        cfg = self.config
         neuron = LIFSpec(self.num_steps, cfg["beta"], cfg["threshold"]) if spiking else None
         neuron_kw = {"beta": cfg["beta"], "threshold": cfg["threshold"]} if spiking else {}
         d_model = cfg["d_model"]
@@ -159,7 +170,7 @@ class MMDQN(nn.Module):
 
     def forward(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """Q-values ``(B, 5)`` from raw uint8 images ``obs['bev'], obs['lidar']`` ``(B, C, H, W)``."""
-        _check_uint8(obs, self.input_keys)
+        self.check_obs(obs)
         if self.encoder is not None:
             reset_neurons(self)
         inputs = {}
@@ -174,15 +185,11 @@ class MMDQN(nn.Module):
         return q_values
 
 
-class NatureDQN(nn.Module):
+class NatureDQN(QNetwork):
     """Uni-modal CNN DQN (Mnih et al. 2015) on BEV frames (``dqn-4frame`` / ``dqn-1frame``)."""
 
     def __init__(self, variant: str, config: Mapping[str, Any]):
-        super().__init__()
-        self.variant = variant
-        self.config = dict(config)
-        self.input_keys = INPUT_KEYS[variant]
-        self.num_steps = 1
+        super().__init__(variant, config)
         cfg = self.config
         shape = cfg[f"{self.input_keys[0]}_shape"]
         self.features = ConvStack(shape[0], cfg["channels"], cfg["kernels"], cfg["strides"])
@@ -191,6 +198,6 @@ class NatureDQN(nn.Module):
 
     def forward(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """Q-values ``(B, 5)`` from the raw uint8 BEV frames ``(B, C, H, W)``."""
-        _check_uint8(obs, self.input_keys)
+        self.check_obs(obs)
         frames = obs[self.input_keys[0]].float().div_(255.0)
         return self.head(self.features(frames).flatten(1))
