@@ -1,38 +1,8 @@
-"""Energy estimates from operation counts: compute only, in picojoules (pJ).
+"""Energy tables, pJ per operation: the Horowitz 45 nm rows and user tables (JSON or ``--e-mac/--e-ac``).
 
-Tables (Horowitz, ISSCC 2014, 45 nm, 0.9 V; pJ per operation):
-
-=========  =====  ======  =====
-table      add    mult    MAC
-=========  =====  ======  =====
-fp32       0.9    3.7     4.6   (default; the paper's E_MAC = 4.6, E_AC = 0.9)
-fp16       0.4    1.1     1.5
-int32      0.1    3.1     3.2
-int8       0.03   0.2     0.23
-=========  =====  ======  =====
-
-An accumulate (AC, one spike-driven add) costs ``e_ac`` = the add energy. Other arithmetic
-(normalisation, softmax, scaling, membrane updates, elementwise) is charged per elementary
-op: ``e_add`` per addition, ``e_mult`` per multiplication. A user table gives ``e_mac`` and
-``e_ac`` (and optionally ``e_add``, ``e_mult``; by default ``e_add = e_ac`` and
-``e_mult = e_mac - e_ac``, as MAC = mult + add holds in every Horowitz row), on the command
-line or as a JSON file ``{"e_mac": 4.6, "e_ac": 0.9}``. Memory traffic is not modelled, and
-compute-only figures flatter spiking nets: counting memory too, SNNs beat equivalent quantised
-ANNs only below roughly 6 % spike rate at T = 5 (Yan et al. 2024, arXiv 2409.08290).
-
-Two estimates, side by side:
-
-* ``layerwise``: ``macs x e_mac + acs x e_ac + other_adds x e_add + other_mults x e_mult``,
-  from the profiler's value-aware counts; every term included.
-* ``paper`` (the seed paper's appendix): ``E_ANN = FLOPs x E_MAC`` and
-  ``E_SNN = FLOPs x E_AC x T x density``, where FLOPs = the dense MACs of one time step of
-  one decision (the profiler's ``dense_macs`` per decision divided by T: a spiking net's
-  stateless layers run over all T steps, so counting T again would double it) and density =
-  the global spike density (all non-zero spikes / all neuron outputs, every layer and step).
-  With a single density this is ``dense_macs_per_decision x E_AC x density``. The paper itself
-  quotes the worst-case layer density (~17 %); pass ``density_max`` for that bound.
-
-Per decision = one environment step = one forward over the T time steps.
+Horowitz, "Computing's energy problem (and what we can do about it)", ISSCC 2014, 45 nm, 0.9 V,
+compute only; the same figures, with their sources, are named constants in
+:mod:`spikeprof.profiler.energy.constants` (a test checks that the two agree).
 """
 
 from __future__ import annotations
@@ -150,46 +120,3 @@ def resolve_table(
     if spec.endswith(".json"):
         return load_table(spec)
     return get_table(spec)
-
-
-@dataclass(frozen=True)
-class Energy:
-    """A layerwise estimate, pJ, split by term."""
-
-    mac_pj: float
-    ac_pj: float
-    other_pj: float
-
-    @property
-    def total_pj(self) -> float:
-        return self.mac_pj + self.ac_pj + self.other_pj
-
-
-def layerwise_energy(
-    macs: float, acs: float, other_adds: float, other_mults: float, table: EnergyTable
-) -> Energy:
-    """``macs x e_mac``, ``acs x e_ac`` and ``other_adds x e_add + other_mults x e_mult`` (pJ)."""
-    return Energy(macs * table.e_mac, acs * table.e_ac, other_adds * table.e_add + other_mults * table.e_mult)
-
-
-def paper_energy(
-    flops: float, table: EnergyTable, *, spiking: bool, num_steps: int = 1, density: float = 1.0
-) -> float:
-    """The appendix formula, pJ: ``flops x e_mac`` (ANN) or ``flops x e_ac x T x density`` (SNN).
-
-    ``flops``: dense MACs of one time step (see the module docstring); ``density`` in [0, 1].
-    """
-    if not spiking:
-        return flops * table.e_mac
-    if num_steps < 1:
-        raise SpikeprofError(f"num_steps must be >= 1, got {num_steps}")
-    if not 0.0 <= density <= 1.0:
-        raise SpikeprofError(f"density must be in [0, 1], got {density}")
-    return flops * table.e_ac * num_steps * density
-
-
-def per_episode(per_decision_pj: float, decisions: int, episodes: int) -> float:
-    """Energy per episode from energy per decision and the mean episode length in decisions."""
-    if episodes < 1:
-        raise SpikeprofError(f"episodes must be >= 1, got {episodes}")
-    return per_decision_pj * decisions / episodes

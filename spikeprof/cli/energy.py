@@ -1,0 +1,79 @@
+"""`spikeprof energy-models`: list the energy tables, memory levels, constants and hardware profiles.
+
+Exit codes: 0 success; 2 bad input (an unreadable or invalid ``--profile`` file).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import typer
+
+from spikeprof.cli._common import user_errors
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from spikeprof.profiler.energy.catalog import Section
+
+
+def energy_models(
+    profile: list[Path] = typer.Option(
+        [], "--profile", help="A user hardware profile (JSON) to validate and list; repeatable."
+    ),
+) -> None:
+    """List every energy table, memory level, constant and hardware profile (pJ, with sources and ranges)."""
+    with user_errors():
+        from spikeprof.profiler.energy.catalog import catalog
+        from spikeprof.profiler.energy.hardware import load_profile
+
+        users = [load_profile(path) for path in profile]
+        sections = catalog(users)
+    from rich.console import Console
+
+    console = Console()
+    if console.is_terminal:
+        _print_rich(console, sections)
+    else:  # a pipe or a log: plain aligned text, no wrapping at 80 columns
+        typer.echo(_plain(sections))
+
+
+def _plain(sections: list[Section]) -> str:
+    """The sections as aligned plain text: title, underline, columns, notes."""
+    lines: list[str] = []
+    for section in sections:
+        lines += [section.title, "=" * len(section.title)]
+        if section.columns:
+            grid = [section.columns, *section.rows]
+            widths = [max(len(row[i]) for row in grid) for i in range(len(section.columns))]
+            for row in grid:
+                cells = (cell.ljust(width) for cell, width in zip(row, widths, strict=True))
+                lines.append("  ".join(cells).rstrip())
+        lines += [f"  {note}" for note in section.notes]
+        lines.append("")
+    return "\n".join(lines).rstrip()
+
+
+def _print_rich(console: Console, sections: list[Section]) -> None:
+    """The sections as rich tables, notes below each."""
+    from rich.table import Table
+
+    for section in sections:
+        if section.columns:
+            table = Table(title=section.title, title_justify="left")
+            for i, column in enumerate(section.columns):
+                table.add_column(column, justify="left" if i == 0 else "right")
+            for row in section.rows:
+                table.add_row(*row)
+            console.print(table)
+        else:
+            console.print(f"[bold]{section.title}[/bold]")
+        for note in section.notes:
+            console.print(f"  {note}", highlight=False, markup=False)
+        console.print()
+
+
+def register(app: typer.Typer) -> None:
+    """Add this module's commands to ``app``."""
+    app.command("energy-models")(energy_models)

@@ -1,0 +1,100 @@
+"""What ``spikeprof energy-models`` lists: every table, memory level, constant and hardware profile.
+
+Plain data (titles, column names, rows of strings, notes), so the CLI only renders it. Only what
+exists is listed: the two compute-only estimates and the constants; nothing here is an estimator
+that uses memory traffic or a hardware profile yet.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+from spikeprof.profiler.energy import constants
+from spikeprof.profiler.energy.hardware import PROFILES, HardwareProfile
+from spikeprof.profiler.energy.memory import LEVELS
+from spikeprof.profiler.energy.ranges import Range
+from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES
+
+ESTIMATORS = (
+    "estimators in use: layerwise and paper, compute only (Horowitz tables), by `spikeprof profile`",
+    "the memory levels, other constants and hardware profiles are constants only: no report uses them yet",
+)
+
+
+@dataclass(frozen=True)
+class Section:
+    """One listed table: ``title``, ``columns``, ``rows`` (strings), ``notes`` (lines printed below)."""
+
+    title: str
+    columns: tuple[str, ...]
+    rows: list[tuple[str, ...]]
+    notes: list[str] = field(default_factory=list)
+
+
+def fmt(value: float) -> str:
+    """A pJ figure, 6 significant digits, no exponent below 1e6 (``26000``, ``13.9143``)."""
+    return format(value, ".6g")
+
+
+def fmt_span(value: Range | None) -> tuple[str, str]:
+    """``(central, "low - high")``; ``("-", "-")`` for no figure."""
+    if value is None:
+        return "-", "-"
+    return fmt(value.central), f"{fmt(value.low)} - {fmt(value.high)}"
+
+
+def tables_section() -> Section:
+    rows = [(name + (" (default)" if name == DEFAULT_TABLE else ""), fmt(t.e_add), fmt(t.e_mult),
+             fmt(t.e_mac), fmt(t.e_ac)) for name, t in TABLES.items()]
+    return Section("Energy tables, pJ per operation (compute only)", ("table", "add", "mult", "MAC", "AC"),
+                   rows, [f"source: {constants.HOROWITZ}; single published figures (no range)"])
+
+
+def memory_section() -> Section:
+    rows = []
+    for level in LEVELS:
+        capacity = "unbounded" if level.capacity_bytes is None else str(level.capacity_bytes)
+        rows.append((level.name, capacity, *fmt_span(level.word_energy), fmt(level.byte_energy.central)))
+    notes = [f"{level.name}: {level.note}" for level in LEVELS]
+    notes += [f"source: {source}" for source in dict.fromkeys(level.source for level in LEVELS)]
+    notes.append("placement: each datum in the smallest level that holds it; words = ceil(bytes / 8)")
+    return Section("Memory levels, pJ per 64-bit access",
+                   ("level", "capacity (bytes)", "central", "low - high", "pJ per byte"), rows, notes)
+
+
+def constants_section() -> Section:
+    rows = [(c.name, *fmt_span(c.range), c.unit) for c in constants.OTHER.values()]
+    notes = [f"{c.name}: {c.note}; source: {c.source}" for c in constants.OTHER.values()]
+    return Section("Other constants", ("constant", "central", "low - high", "unit"), rows, notes)
+
+
+_LABELS = {"synaptic_op": "synaptic op", "neuron_update": "neuron update (active / only figure)",
+           "neuron_update_inactive": "neuron update (inactive)", "spike_routed": "spike routed (core/tile)",
+           "spike_hop": "spike per hop"}
+
+
+def profile_section(profile: HardwareProfile, title: str = "Hardware profile") -> Section:
+    rows = []
+    for name, value in profile.constants().items():
+        if name == "neuron_update_inactive" and value is None and profile.neuron_update is not None:
+            rows.append((_LABELS[name], "as active", ""))  # one figure for every update
+        else:
+            rows.append((_LABELS[name], *fmt_span(value)))
+    notes = [f"source: {profile.source}",
+             f"includes: {profile.includes or '(not stated)'}",
+             f"excludes: {profile.excludes or '(not stated)'}",
+             f"ranges: {profile.ranges_note or '(not stated)'}"]
+    if any(row[1] == "-" for row in rows):
+        notes.append("-: no separate figure in the source (charged 0)")
+    columns = ("quantity", "central", "low - high")
+    return Section(f"{title} {profile.name}, pJ per event", columns, rows, notes)
+
+
+def catalog(user_profiles: Iterable[HardwareProfile] = ()) -> list[Section]:
+    """Every section, built-ins first, then ``user_profiles``, then the estimators line."""
+    sections = [tables_section(), memory_section(), constants_section()]
+    sections += [profile_section(profile) for profile in PROFILES.values()]
+    sections += [profile_section(profile, "User profile") for profile in user_profiles]
+    sections.append(Section("Estimators", (), [], list(ESTIMATORS)))
+    return sections

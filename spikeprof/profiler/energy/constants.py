@@ -1,0 +1,103 @@
+"""Named energy constants, each with its range, unit and source (pJ throughout).
+
+Range policy: a single published figure is an exact range (low = central = high) and its note
+says so; a spread appears only where the sources themselves give one (a published interval, or two
+published implementations of the same model that disagree). No figure here is invented; where a
+central value is derived (a midpoint), the note says how.
+
+Sources:
+
+* Horowitz, "Computing's energy problem (and what we can do about it)", ISSCC 2014, 45 nm, 0.9 V:
+  compute energies (add / mult / MAC), SRAM and DRAM access energies.
+* SpikingJelly 2.0 ``op_counter``, its port of Lemaire et al. (ICONIP 2022, arXiv 2210.13107):
+  ~10 / 20 / 100 pJ per 64-bit SRAM access at 8 KiB / 32 KiB / 1 MiB; its ``estimate_simple_energy``:
+  24.96 pJ per byte of weights read.
+* qualia-plugin-snn's implementation of Lemaire et al.: ``1.09e-5 x bits_in_array + 13.2`` pJ per
+  access (it agrees with a least-squares line through the three Horowitz SRAM points above).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from spikeprof.profiler.energy.ranges import Range
+
+HOROWITZ = 'Horowitz, "Computing\'s energy problem", ISSCC 2014 (45 nm, 0.9 V)'
+SJ_LEMAIRE = "SpikingJelly 2.0 op_counter, Lemaire et al. port (ICONIP 2022, arXiv 2210.13107)"
+SJ_SIMPLE = "SpikingJelly 2.0 op_counter, estimate_simple_energy"
+QUALIA = "qualia-plugin-snn, Lemaire et al. energy estimation (ICONIP 2022, arXiv 2210.13107)"
+SINGLE = "single published figure: low = central = high"
+
+
+@dataclass(frozen=True)
+class Constant:
+    """One named constant: its ``range`` in ``unit``, the ``source`` it comes from, a ``note`` (caveats)."""
+
+    name: str
+    range: Range
+    unit: str
+    source: str
+    note: str = SINGLE
+
+    @property
+    def central(self) -> float:
+        return self.range.central
+
+
+def _compute(kind: str, op: str, pj: float) -> Constant:
+    return Constant(f"{kind} {op}", Range.exact(pj), "pJ per operation", HOROWITZ, SINGLE + "; compute only")
+
+
+# Horowitz 45 nm compute (pJ per operation): add / mult / MAC, the rows of energy.tables.TABLES.
+_HOROWITZ_ROWS = {"fp32": (0.9, 3.7, 4.6), "fp16": (0.4, 1.1, 1.5), "int32": (0.1, 3.1, 3.2),
+                  "int8": (0.03, 0.2, 0.23)}
+COMPUTE: dict[str, Constant] = {
+    c.name: c
+    for kind, values in _HOROWITZ_ROWS.items()
+    for c in (_compute(kind, op, pj) for op, pj in zip(("add", "mult", "mac"), values, strict=True))
+}
+
+# qualia's SRAM formula: pJ per access = slope x bits in the array + intercept.
+QUALIA_SLOPE = Constant(
+    "qualia sram slope", Range.exact(1.09e-5), "pJ per access per bit of array capacity", QUALIA,
+    SINGLE + "; E_access = slope x bits_in_array + intercept",
+)
+QUALIA_INTERCEPT = Constant(
+    "qualia sram intercept", Range.exact(13.2), "pJ per access", QUALIA,
+    SINGLE + "; E_access = slope x bits_in_array + intercept",
+)
+
+
+def qualia_sram_access_pj(capacity_bytes: int) -> float:
+    """qualia's per-access SRAM energy, pJ per (64-bit) access, for an array of ``capacity_bytes`` bytes."""
+    return QUALIA_SLOPE.central * 8 * capacity_bytes + QUALIA_INTERCEPT.central
+
+
+KIB = 1024
+_SPREAD = "range spans the SpikingJelly table (central) and qualia's formula for the same array"
+
+
+def _sram(size: str, capacity_bytes: int, sj_pj: float) -> Constant:
+    """An SRAM level: central = SpikingJelly's figure, range = hull of it and qualia's formula."""
+    qualia = qualia_sram_access_pj(capacity_bytes)
+    spread = Range(min(sj_pj, qualia), sj_pj, max(sj_pj, qualia))
+    note = f"~{sj_pj:g} pJ (Horowitz 2014 via SpikingJelly); qualia gives {qualia:.4g} pJ; {_SPREAD}"
+    return Constant(f"sram {size}", spread, "pJ per 64-bit access", f"{SJ_LEMAIRE}; {QUALIA}", note)
+
+
+SRAM_8KIB = _sram("8 KiB", 8 * KIB, 10.0)
+SRAM_32KIB = _sram("32 KiB", 32 * KIB, 20.0)
+SRAM_1MIB = _sram("1 MiB", 1024 * KIB, 100.0)
+DRAM = Constant(
+    "dram", Range(1300.0, 1950.0, 2600.0), "pJ per 64-bit access", HOROWITZ,
+    "published as 1.3-2.6 nJ; central = the midpoint (a choice, not a published figure)",
+)
+MEMORY: dict[str, Constant] = {c.name: c for c in (SRAM_8KIB, SRAM_32KIB, SRAM_1MIB, DRAM)}
+
+SJ_SIMPLE_PER_BYTE = Constant(
+    "sj simple per byte", Range.exact(24.96), "pJ per byte", SJ_SIMPLE,
+    SINGLE + "; charged per byte of weights read per use (no reuse) and of neuron state",
+)
+OTHER: dict[str, Constant] = {c.name: c for c in (QUALIA_SLOPE, QUALIA_INTERCEPT, SJ_SIMPLE_PER_BYTE)}
+
+CONSTANTS: dict[str, Constant] = {**COMPUTE, **MEMORY, **OTHER}
