@@ -16,7 +16,7 @@ Example::
     result.layer("1").density, result.layer("2").acs   # LIF output density, ACs of the 2nd Linear
     [s.density for s in result.layer("1").steps]       # per time step t = 0..4
 
-While active the profiler (a ``TorchDispatchMode`` plus module hooks) counts every aten op run
+While active the profiler (a ``TorchDispatchMode`` plus forward wrappers on every module) counts every aten op run
 inside ``model``'s forward, attributes it to the innermost module by fully-qualified name and
 records spiking neurons' outputs per time step. See ``result`` for the columns, ``synaptic``
 for the MAC/AC rule, ``spikes`` for neurons and membrane-update costs, ``scopes`` for how the
@@ -69,7 +69,8 @@ SEQUENCES = ("forward", "manual")
 MANUAL_LOOP_WARNING = (
     "every spiking neuron ran exactly one time step per call of the model over {forwards} calls, so "
     'all were counted as time step 0: if you step the model by hand, use profile(model, sequence="manual") '
-    'and call new_sequence() before each sample (pass sequence="forward" to silence this)'
+    'and call new_sequence() before each sample; a net with T = 1 is fine as it is (pass sequence="forward" '
+    "to silence this)"
 )
 
 

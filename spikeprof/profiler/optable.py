@@ -107,11 +107,18 @@ GROUPS: tuple[tuple[str, object], ...] = (
 )
 
 
-def _packet(name: str):
+def _packet(name: str, namespace=torch.ops.aten):
     try:
-        return getattr(torch.ops.aten, name)
+        return getattr(namespace, name)
     except AttributeError:  # not in this torch build
         return None
+
+
+def _with_inplace(packet) -> list:
+    """``packet`` and its in-place variant (``add`` -> ``add_``), where that exists."""
+    namespace = getattr(torch.ops, packet._qualified_op_name.split("::")[0])
+    inplace = _packet(packet.__name__ + "_", namespace) if not packet.__name__.endswith("_") else None
+    return [packet] if inplace is None else [packet, inplace]
 
 
 _BUILTIN: dict | None = None
@@ -124,22 +131,29 @@ def builtin_rules() -> dict:
         table = {}
         for names, rule in GROUPS:
             for name in names.split():
-                for variant in (name, name + "_"):
-                    packet = _packet(variant)
-                    if packet is not None:
-                        table[packet] = rule
+                packet = _packet(name)
+                if packet is not None:
+                    table.update(dict.fromkeys(_with_inplace(packet), rule))
         _BUILTIN = table
     return _BUILTIN
 
 
 def rule_table(extra: Mapping | None = None) -> dict:
-    """The built-in table with ``extra`` ({OpOverloadPacket or OpOverload: rule}) added on top."""
+    """The built-in table with ``extra`` ({OpOverloadPacket or OpOverload: rule}) added on top.
+
+    A packet's rule also applies to its in-place variant (``aten.relu`` covers ``aten.relu_``), as
+    in the built-in table; an ``OpOverload`` key is that one overload only.
+    """
     table = dict(builtin_rules())
     for op, rule in (extra or {}).items():
-        if not isinstance(op, (torch._ops.OpOverloadPacket, torch._ops.OpOverload)):
+        if isinstance(op, torch._ops.OpOverloadPacket):
+            ops = _with_inplace(op)
+        elif isinstance(op, torch._ops.OpOverload):
+            ops = [op]
+        else:
             raise SpikeprofError(
                 f"extra_rules keys must be ops such as torch.ops.aten.mm or torch.ops.mylib.op.default, "
                 f"got {op!r}"
             )
-        table[op] = rules.as_rule(rule)
+        table.update(dict.fromkeys(ops, rules.as_rule(rule)))
     return table

@@ -87,9 +87,10 @@ def membrane_cost(module: nn.Module) -> MembraneCost:
     return LEAKY_COST
 
 
-def membrane_update_cost(kind: str, neurons: int, cost: MembraneCost = LEAKY_COST) -> tuple[int, int]:
-    """(adds, mults) of one time step of ``neurons`` neurons, resets excluded (they go per spike)."""
-    return neurons * (cost.adds + THRESHOLDS[kind]), neurons * cost.mults
+def membrane_update_cost(kind: str, cost: MembraneCost = LEAKY_COST) -> tuple[int, int]:
+    """(adds, mults) of one neuron's time step, threshold compares included, resets excluded (they
+    go per spike); the cost is linear in neurons."""
+    return cost.adds + THRESHOLDS[kind], cost.mults
 
 
 def find_neurons(model: nn.Module) -> dict[int, str]:
@@ -112,7 +113,7 @@ class NeuronRecorder:
     def __init__(self, neurons: dict[int, str], modules: list[nn.Module], names: list[str], counters, log):
         self.names, self.counters, self.log = names, counters, log
         self.cost = {
-            i: membrane_update_cost(kind, 1, membrane_cost(modules[i])) for i, kind in neurons.items()
+            i: membrane_update_cost(kind, membrane_cost(modules[i])) for i, kind in neurons.items()
         }
         self.steps = dict.fromkeys(neurons, 0)  # time steps run, per neuron
 
@@ -124,7 +125,9 @@ class NeuronRecorder:
                 f"spiking neuron {self.names[index]!r} returned {type(spk).__name__}, expected spikes"
             )
         spk = spk.detach()
-        steps = getattr(module, "steps_per_call", 1)
+        # An instance attribute (the protocol): a plain dict read, cheaper than getattr's miss on
+        # snnTorch neurons, which goes through nn.Module.__getattr__ and an exception.
+        steps = module.__dict__.get("steps_per_call", 1)
         if steps != 1 and (
             type(steps) is not int or steps < 1 or spk.dim() == 0 or spk.shape[0] % steps
         ):

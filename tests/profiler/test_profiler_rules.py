@@ -85,6 +85,19 @@ def test_overriding_a_built_in_rule_changes_exactly_that_count():
     assert [layer.name for layer in free.layers] == ["0", "2"]  # ReLU did no counted work
 
 
+def test_a_packet_rule_also_covers_its_in_place_variant():
+    torch.manual_seed(0)
+    model = nn.Sequential(nn.Linear(4, 3), nn.ReLU(inplace=True), nn.Linear(3, 2))
+    x = torch.randn(2, 4)
+    assert _run(model, x).layer("1").elementwise_ops == 6  # aten.relu_: 1 add per output
+    doubled = _run(model, x, extra_rules={torch.ops.aten.relu: rules.ElementCost(rules.ELEMENTWISE, 2, 0)})
+    assert doubled.layer("1").elementwise_ops == 12
+    only_out_of_place = _run(
+        model, x, extra_rules={torch.ops.aten.relu.default: rules.ElementCost(rules.ELEMENTWISE, 2, 0)}
+    )
+    assert only_out_of_place.layer("1").elementwise_ops == 6  # one overload: relu_ keeps its rule
+
+
 def test_bad_extra_rules_are_clear_errors():
     with pytest.raises(SpikeprofError, match="extra_rules keys must be ops"):
         profile(nn.ReLU(), extra_rules={"relu": rules.FREE})
