@@ -130,7 +130,7 @@ def time_loop(variant: str, steps: int) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         spec = prepare_run(out, variant=variant, scenario="highway", preset="cpu", seed=0, resume=False,
-                           force=False, steps=steps, learning_starts=0, eval_every=10 * steps,
+                           force=False, total_timesteps=steps, learning_starts=0, eval_every=10 * steps,
                            checkpoint_every=10 * steps, eval_episodes=1)
         dqn.train(spec, out, device="cpu", quiet=True, log=lambda _: None)
         with open(out / "train.csv", newline="") as f:

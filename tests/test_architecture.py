@@ -25,27 +25,28 @@ FLAT = {"__init__.py", "errors.py", "files.py", "energy.py", "envs.py", "checkpo
 
 
 def _spikeprof_imports(path: Path) -> set[str]:
-    """Dotted names below ``spikeprof`` that ``path`` imports, e.g. ``{"errors", "sim.actions"}``."""
+    """What ``path`` imports below ``spikeprof``, one dotted name per imported thing: ``import
+    spikeprof.sim.envs`` -> ``sim.envs``; ``from spikeprof.sim import actions`` -> ``sim.actions``;
+    ``from spikeprof.errors import check_seed`` -> ``errors.check_seed``."""
     names = set()
     for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
         if isinstance(node, ast.Import):
             modules = [alias.name for alias in node.names]
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            modules = [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
+            modules = [f"{node.module}.{alias.name}" for alias in node.names]
         else:
             continue
-        for module in modules:
-            if module.startswith("spikeprof."):
-                names.add(module.removeprefix("spikeprof."))
+        names.update(m.removeprefix("spikeprof.") for m in modules if m.startswith("spikeprof."))
+        if isinstance(node, ast.ImportFrom) and node.module == "spikeprof":
+            names.update(alias.name for alias in node.names)  # from spikeprof import nets, __version__
     return names
 
 
 def _allowed(name: str, wing: str) -> bool:
+    """A dotted name is allowed when it lies inside the wing or inside a module or package it may use."""
     if name == "__version__":  # the package's own version, from spikeprof/__init__.py
         return True
-    if name == wing or name.startswith(f"{wing}."):
-        return True
-    return any(name == ok or name.startswith(f"{ok}.") for ok in ALLOWED[wing])
+    return any(name == ok or name.startswith(f"{ok}.") for ok in (wing, *ALLOWED[wing]))
 
 
 @pytest.mark.parametrize("wing", sorted(ALLOWED))
@@ -53,8 +54,7 @@ def test_each_wing_imports_only_what_the_architecture_allows(wing):
     offending = []
     for path in sorted((PACKAGE / wing).rglob("*.py")):
         for name in sorted(_spikeprof_imports(path)):
-            # ``from spikeprof.x import y`` also yields "x.y": judge the module, not the symbol.
-            if not _allowed(name, wing) and not _allowed(name.rsplit(".", 1)[0], wing):
+            if not _allowed(name, wing):
                 offending.append(f"{path.relative_to(PACKAGE.parent)} imports spikeprof.{name}")
     assert offending == []
 

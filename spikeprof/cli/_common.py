@@ -38,3 +38,13 @@ def check_out_file(path: Path) -> Path:
     if not parent.is_dir():
         raise SpikeprofError(f"output folder does not exist: {parent}")
     return path
+
+
+def check_out_folder(path: Path) -> Path:
+    """Refuse an output folder whose parent does not exist, or that is a file; return it expanded."""
+    path = path.expanduser()
+    if not path.parent.resolve().is_dir():
+        raise SpikeprofError(f"output folder's parent does not exist: {path.parent.resolve()}")
+    if path.exists() and not path.is_dir():
+        raise SpikeprofError(f"--out is a file, not a folder: {path}")
+    return path

@@ -10,8 +10,7 @@ from pathlib import Path
 
 import typer
 
-from spikeprof.cli._common import user_errors
-from spikeprof.errors import SpikeprofError
+from spikeprof.cli._common import check_out_folder, user_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -32,15 +31,11 @@ def curves(
     with user_errors():
         from spikeprof.errors import check_seed
         from spikeprof.reporting.curves import collect, write_curves
-        from spikeprof.rl.device import resolve_device
+        from spikeprof.rl.device import EXPLICIT_DEVICES, resolve_device
 
         check_seed(seed, "--seed")
-        resolve_device(device, ("cpu", "cuda"))
-        out = out.expanduser()
-        if not out.parent.resolve().is_dir():
-            raise SpikeprofError(f"output folder's parent does not exist: {out.parent.resolve()}")
-        if out.exists() and not out.is_dir():
-            raise SpikeprofError(f"--out is a file, not a folder: {out}")
+        resolve_device(device, EXPLICIT_DEVICES)
+        out = check_out_folder(out)
         runs = collect(run_dirs, episodes=density_episodes, seed=seed, device=device,
                        log=lambda line: typer.echo(line, err=True))
         out.mkdir(exist_ok=True)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from spikeprof.cli._common import fail, user_errors
+from spikeprof.cli._common import check_out_folder, fail, user_errors
 from spikeprof.errors import SpikeprofError
 
 EXIT_MOVED = 1
@@ -23,15 +23,14 @@ def register(app: typer.Typer) -> None:
     app.command()(check)
 
 
-_TABLE_HELP = "Energy table: fp32 | fp16 | int32 | int8 | FILE.json  [default: fp32]"
-_DEVICES = ("cpu", "cuda")
+_TABLE_HELP = "Energy table: fp32 | fp16 | int32 | int8 | FILE.json (default: fp32)"
 
 
 def _check_device(device: str) -> None:
     """Refuse an unknown device, or cuda without CUDA, before any checkpoint is read."""
-    from spikeprof.rl.device import resolve_device
+    from spikeprof.rl.device import EXPLICIT_DEVICES, resolve_device
 
-    resolve_device(device, _DEVICES)
+    resolve_device(device, EXPLICIT_DEVICES)
 
 
 def _load_models(checkpoints: list[Path], env: str | None, device: str):
@@ -84,13 +83,13 @@ def _profile_all(loaded, episodes: int, seed: int, device: str, progress: bool):
 
 def profile(
     checkpoints: list[Path] = typer.Argument(..., help="Checkpoints (.pt) to profile and compare."),
-    env: str | None = typer.Option(None, help="highway | roundabout  [default: each checkpoint's]"),
+    env: str | None = typer.Option(None, help="highway | roundabout (default: each checkpoint's)"),
     episodes: int = typer.Option(20, help="Greedy episodes per model; episode i resets with seed + i."),
     seed: int = typer.Option(0, help="Seed of the first episode (environment and rate encoder)."),
     out: Path | None = typer.Option(
         None,
         "--out",
-        help="Report folder (created if its parent exists)  [default: reports/<first checkpoint's name>]",
+        help="Report folder (created if its parent exists) (default: reports/<first checkpoint's name>)",
     ),
     energy_table: str | None = typer.Option(None, "--energy-table", help=_TABLE_HELP),
     e_mac: float | None = typer.Option(None, "--e-mac", help="User table: pJ per MAC (with --e-ac)."),
@@ -114,11 +113,7 @@ def profile(
             extra = f"-and-{len(checkpoints) - 1}-more" if len(checkpoints) > 1 else ""
             out = Path("reports") / f"{checkpoints[0].stem}{extra}"
             out.parent.mkdir(exist_ok=True)
-        out = out.expanduser()
-        if not out.parent.resolve().is_dir():
-            raise SpikeprofError(f"output folder's parent does not exist: {out.parent.resolve()}")
-        if out.exists() and not out.is_dir():
-            raise SpikeprofError(f"--out is a file, not a folder: {out}")
+        out = check_out_folder(out)
         loaded = _load_models(checkpoints, env, device)
         runs = _profile_all(loaded, episodes, seed, device, progress=True)
         out.mkdir(exist_ok=True)
@@ -168,10 +163,10 @@ def check(
     baseline: Path = typer.Option(..., "--baseline", help="Baseline JSON (see --write-baseline)."),
     rtol: float = typer.Option(0.05, help="Relative tolerance for every watched density and energy."),
     write_baseline: bool = typer.Option(False, "--write-baseline", help="Create or refresh the baseline."),
-    episodes: int | None = typer.Option(None, help="With --write-baseline: episodes  [default: 20]"),
-    seed: int | None = typer.Option(None, help="With --write-baseline: seed  [default: 0]"),
+    episodes: int | None = typer.Option(None, help="With --write-baseline: episodes (default: 20)"),
+    seed: int | None = typer.Option(None, help="With --write-baseline: seed (default: 0)"),
     env: str | None = typer.Option(
-        None, help="With --write-baseline: scenario  [default: each checkpoint's]"
+        None, help="With --write-baseline: scenario (default: each checkpoint's)"
     ),
     energy_table: str | None = typer.Option(
         None, "--energy-table", help="With --write-baseline: " + _TABLE_HELP

@@ -18,7 +18,8 @@ from spikeprof.nets.blocks import conv_output_hw
 from spikeprof.nets.models import INPUT_KEYS, MMDQN, NatureDQN
 from spikeprof.nets.neurons import DEFAULT_BETA
 
-VARIANTS = ("ann", "ssa", "ttsa", "dqn-4frame", "dqn-1frame")
+VARIANTS = tuple(INPUT_KEYS)
+"""The network variants by name, in the order of ``INPUT_KEYS`` (the one list of them)."""
 
 _MMDQN_DEFAULTS: dict[str, Any] = {
     "bev_kernels": (5, 3, 3),

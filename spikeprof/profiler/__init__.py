@@ -16,13 +16,14 @@ Example::
     result.layer("1").density, result.layer("2").acs   # LIF output density, ACs of the 2nd Linear
     [s.density for s in result.layer("1").steps]       # per time step t = 0..4
 
-While active the profiler (a ``TorchDispatchMode`` plus forward wrappers on every module) counts every aten op run
-inside ``model``'s forward, attributes it to the innermost module by fully-qualified name and
-records spiking neurons' outputs per time step. See ``result`` for the columns, ``synaptic``
-for the MAC/AC rule, ``spikes`` for neurons and membrane-update costs, ``scopes`` for how the
-time index is defined (``sequence=``), ``rules`` for the counting rules and ``optable`` for
-which aten op gets which, ``leaves`` for module rules. Ops without a rule are listed in
-``ProfileResult.unclassified`` (or raise with ``strict=True``), never counted as 0.
+While active the profiler (a ``TorchDispatchMode`` plus forward wrappers on every module) counts
+every aten op run inside ``model``'s forward, attributes it to the innermost module by fully-
+qualified name and records spiking neurons' outputs per time step. See ``result`` for the
+columns, ``synaptic`` for the MAC/AC rule, ``spikes`` for neurons and membrane-update costs,
+``scopes`` for how the time index is defined (``sequence=``), ``rules`` for the counting rules
+and ``optable`` for which aten op gets which, ``leaves`` for module rules. Ops without a rule
+are listed in ``ProfileResult.unclassified`` (or raise with ``strict=True``), never counted as
+0.
 
 Multi-step neurons: a spiking neuron with the instance attribute ``steps_per_call = T``
 (absent = 1) takes a time-batched current ``[T*B, ...]`` and returns spikes ``[T*B, ...]``

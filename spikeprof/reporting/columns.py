@@ -42,7 +42,7 @@ def in_markdown(columns: Sequence[Column]) -> tuple[str, ...]:
     return tuple(column.name for column in columns if column.in_markdown)
 
 
-# -- op counts: the profiler's per-layer counters, per decision (same names as its LayerStats) ---
+# -- op counts: the profiler's per-layer counters, per decision (same names as its LayerProfile) ---
 
 COUNTS = (
     Column("dense_macs", "multiply-accumulates of the dense computation, per decision", in_markdown=True),

@@ -46,28 +46,27 @@ def _spiking(runs: Sequence[RolloutProfile]) -> list[RolloutProfile]:
     return [run for run in runs if run.result.neuron_layers]
 
 
-def _spiking_panels(runs: Sequence[RolloutProfile], target: Target, title: str, panel_width: float,
+def _spiking_panels(runs: Sequence[RolloutProfile], panel_width: float,
                     base_height: float) -> tuple[list[RolloutProfile], Any]:
-    """The spiking runs and a figure sized for one panel each (a row of 0.28 in per neuron layer).
-
-    Without spiking runs the figure says so, is saved to ``target``, and ``None`` is returned."""
+    """The spiking runs and a figure sized for one panel each (a row of 0.28 in per neuron layer)."""
     spiking = _spiking(runs)
     height = base_height + 0.28 * max((len(r.result.neuron_layers) for r in spiking), default=4)
     _, fig = new_figure(panel_width * max(len(spiking), 1) + 1.5, height)
-    if spiking:
-        return spiking, fig
+    return spiking, fig
+
+
+def _no_data(fig, target: Target, title: str) -> None:
     fig.suptitle(title)
     fig.text(0.5, 0.5, "no spiking neurons in the profiled models", ha="center", va="center")
     save_png(fig, target)
-    return spiking, None
 
 
 def plot_density_per_layer(target: Target, runs: Sequence[RolloutProfile], table: energy.EnergyTable) -> None:
     """Per-layer output spike density, one panel per spiking model side by side (+1 and -1 stacked)."""
     title = "Spike density per layer (non-zero outputs, % of neuron outputs)"
-    spiking, fig = _spiking_panels(runs, target, title, 5.2, 1.4)
-    if fig is None:
-        return
+    spiking, fig = _spiking_panels(runs, 5.2, 1.4)
+    if not spiking:
+        return _no_data(fig, target, title)
     axes = fig.subplots(1, len(spiking), squeeze=False, sharex=True)[0]
     top = max(max(lay.density for lay in r.result.neuron_layers) for r in spiking)
     for ax, run in zip(axes, spiking, strict=True):
@@ -135,9 +134,9 @@ def plot_energy_per_decision(
 def plot_density_over_time(target: Target, runs: Sequence[RolloutProfile], table: energy.EnergyTable) -> None:
     """Spike density of every spiking layer at every time step t, a heatmap per spiking model."""
     title = "Spike density over the T time steps (% of neuron outputs)"
-    spiking, fig = _spiking_panels(runs, target, title, 4.8, 1.6)
-    if fig is None:
-        return
+    spiking, fig = _spiking_panels(runs, 4.8, 1.6)
+    if not spiking:
+        return _no_data(fig, target, title)
     axes = fig.subplots(1, len(spiking), squeeze=False)[0]
     for ax, run in zip(axes, spiking, strict=True):
         layers = run.result.neuron_layers

@@ -152,9 +152,11 @@ def _has_torch_layout(path: Path) -> bool:
         return False
 
 
-def _first_line(exc: Exception) -> str:
+def _first_line(exc: Exception, limit: int = 120) -> str:
+    """The first line of torch's message, cut at ``limit`` characters (some run to hundreds)."""
     text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
+    line = text.splitlines()[0] if text else type(exc).__name__
+    return line if len(line) <= limit else line[: limit - 3].rstrip() + "..."
 
 
 def _check_tensors(path: Path, model: nn.Module, state: Any) -> None:
@@ -193,6 +195,8 @@ def load(path: str | os.PathLike, map_location: Any = "cpu") -> tuple[nn.Module,
     training) on ``map_location``.
     """
     path = Path(path)
+    if path.is_dir():
+        raise SpikeprofError(f"{path} is a folder, not a checkpoint file (.pt)")
     if not path.is_file():
         raise SpikeprofError(f"checkpoint not found: {path}")
     if _names_cuda(map_location):

@@ -7,6 +7,7 @@ import torch
 from spikeprof.errors import SpikeprofError, check_choice
 
 DEVICES = ("auto", "cpu", "cuda")
+EXPLICIT_DEVICES = ("cpu", "cuda")  # for commands that take no "auto"
 
 
 def resolve_device(device: str, choices: tuple[str, ...] = DEVICES) -> torch.device:

@@ -66,8 +66,7 @@ def prepare_run(out: Path, *, variant: str | None, scenario: str | None, preset:
     Fresh run: ``variant``, ``scenario``, ``preset`` required (``seed`` defaults to 0); refuses a
     folder that already holds a run unless ``force``. Resume: the spec comes from the folder's
     ``config.json``; any value given explicitly must match it. ``overrides`` are
-    :class:`DQNConfig` fields (None: the preset's value); ``steps`` is accepted for
-    ``total_timesteps``.
+    :class:`DQNConfig` fields (None: the preset's value).
     """
     from spikeprof.nets import VARIANTS
     from spikeprof.sim.presets import PRESETS, SCENARIOS
@@ -82,8 +81,10 @@ def prepare_run(out: Path, *, variant: str | None, scenario: str | None, preset:
         spec = RunSpec.from_json(json.loads((out / "config.json").read_text()))
         given = {"variant": variant, "env": scenario, "preset": preset, "seed": seed, **overrides}
         stored = {"variant": spec.variant, "env": spec.scenario, "preset": spec.preset, "seed": spec.seed,
-                  "steps": spec.dqn.total_timesteps, **dataclasses.asdict(spec.dqn)}
+                  **dataclasses.asdict(spec.dqn)}
         for name, value in given.items():
+            if name not in stored:
+                raise SpikeprofError(f"unknown hyperparameter {name!r}; valid: {', '.join(sorted(stored))}")
             if value is not None and value != stored[name]:
                 raise SpikeprofError(f"--resume continues the run in {out} as it was started: its "
                                      f"{name.replace('_', '-')} is {stored[name]!r}, not {value!r}")
@@ -94,9 +95,6 @@ def prepare_run(out: Path, *, variant: str | None, scenario: str | None, preset:
     check_choice("env", scenario, SCENARIOS)
     check_choice("preset", preset, PRESETS)
     seed = 0 if seed is None else check_seed(seed)
-    if "steps" in overrides:
-        steps = overrides.pop("steps")
-        overrides["total_timesteps"] = overrides.get("total_timesteps") if steps is None else steps
     dqn = get_config(preset, **overrides)
     if holds_run(out) and not force:
         raise SpikeprofError(f"{out} already holds a run; pass --resume to continue it or --force to replace"

@@ -15,8 +15,8 @@ preset (see :mod:`spikeprof.sim.presets`) and wraps it so that each observation 
 - ``bev_stack``: uint8 (4, H, W) the last 4 BEV frames, oldest first (at reset the 3 older
   frames are zeros, as in highway-env's own frame stack).
 
-Only the modalities asked for are computed. Actions are highway-env's ``DiscreteMetaAction``:
-0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER. ``info`` is highway-env's (``speed``,
+Only the modalities asked for are computed. Actions are highway-env's ``DiscreteMetaAction``
+(names by index in ``spikeprof.sim.actions.ACTIONS``). ``info`` is highway-env's (``speed``,
 ``crashed``, ``rewards``, ...).
 """
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from spikeprof.errors import check_positive, check_seed
 from spikeprof.files import atomic_write
+from spikeprof.sim.actions import IDLE
 from spikeprof.sim.presets import get_preset
 
 
@@ -26,7 +27,7 @@ def snapshot(scenario: str, preset: str, seed: int, steps: int) -> tuple[dict[st
         obs, info = env.reset()
         taken, ended = 0, False
         for _ in range(steps):
-            obs, _, terminated, truncated, info = env.step(1)  # 1 = IDLE
+            obs, _, terminated, truncated, info = env.step(IDLE)
             taken += 1
             if terminated or truncated:
                 ended = True

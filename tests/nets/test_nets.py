@@ -242,3 +242,10 @@ def test_forward_on_a_real_env_batch_and_a_few_steps_reduce_the_loss(variant):
         optimiser.step()
         losses.append(loss.item())
     assert losses[-1] < 0.8 * losses[0], losses
+
+
+def test_every_variant_has_defaults_and_input_keys():
+    from spikeprof.nets import models, variants
+
+    assert set(variants._VARIANT_DEFAULTS) == set(VARIANTS) == set(models.INPUT_KEYS)
+    assert set(SPIKING_VARIANTS) < set(VARIANTS)

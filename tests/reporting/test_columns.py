@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -33,12 +34,14 @@ def test_every_table_declares_each_column_once_with_a_doc():
     assert not columns.gated(columns.TIMESTEP)  # the gate does not watch single time steps
 
 
-def test_the_gate_watches_the_gated_columns_of_the_csvs():
-    assert baseline.GLOBAL_METRICS == columns.SUMMARY_GATED == ("density_mean", "density_max", "energy_pj",
-                                                                "energy_pj_paper")
-    assert baseline.LAYER_METRICS == columns.LAYER_GATED == ("density", "energy_pj")
-    assert set(baseline.GLOBAL_METRICS) <= set(columns.SUMMARY_COLUMNS)
-    assert set(baseline.LAYER_METRICS) <= set(columns.LAYER_COLUMNS)
+def test_the_gate_watches_densities_and_energies_and_the_shipped_baseline_holds_just_those():
+    # Which columns the gate watches is a decision, written out here once.
+    assert columns.SUMMARY_GATED == ("density_mean", "density_max", "energy_pj", "energy_pj_paper")
+    assert columns.LAYER_GATED == ("density", "energy_pj")
+    shipped = json.loads((Path(__file__).resolve().parents[2] / "reports" / "baseline.json").read_text())
+    for model in shipped["models"].values():
+        assert set(model["global"]) <= set(columns.SUMMARY_GATED)
+        assert all(set(metrics) <= set(columns.LAYER_GATED) for metrics in model["layers"].values())
 
 
 def test_rows_have_exactly_the_registry_columns(runs):

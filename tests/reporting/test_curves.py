@@ -133,3 +133,10 @@ def test_device_cuda_without_cuda_is_refused_before_reading_the_runs(tmp_path) -
     result = runner.invoke(app, ["curves", str(tmp_path / "nope"), "--out", str(out), "--device", "cuda"])
     assert result.exit_code == 2 and "CUDA is not available" in result.output
     assert result.output.count("Error:") == 1 and not out.exists()
+
+
+def test_curves_reads_only_columns_the_trainer_writes():
+    from spikeprof.reporting import curves
+    from spikeprof.rl.run_folder import EVAL_COLUMNS
+
+    assert set(curves._EVAL_READ) <= set(EVAL_COLUMNS)

@@ -230,3 +230,8 @@ def test_a_torch_zip_with_a_damaged_record(saved):
             archive.writestr(name, data)
     with pytest.raises(SpikeprofError, match=r"not a readable checkpoint \(truncated or damaged torch"):
         checkpoint.load(saved)
+
+
+def test_a_folder_given_as_a_checkpoint_is_a_one_line_error(tmp_path):
+    with pytest.raises(SpikeprofError, match="is a folder, not a checkpoint file"):
+        checkpoint.load(tmp_path)

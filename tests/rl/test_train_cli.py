@@ -75,8 +75,9 @@ def test_evaluate_reads_the_trained_checkpoint(finished_run) -> None:
 def test_ctrl_c_checkpoints_and_resume_continues_step_count_and_epsilon(tmp_path) -> None:
     out = tmp_path / "run"
     spec = run_folder.prepare_run(out, variant="ann", scenario="highway", preset="cpu", seed=1, resume=False,
-                           force=False, steps=100, learning_starts=30, eval_every=40, eval_episodes=1,
-                           checkpoint_every=1000, num_envs=1, async_envs=False, train_frequency=2)
+                           force=False, total_timesteps=100, learning_starts=30, eval_every=40,
+                           eval_episodes=1, checkpoint_every=1000, num_envs=1, async_envs=False,
+                           train_frequency=2)
 
     def press_ctrl_c(line: str) -> None:  # the first evaluation (step 40) "presses" Ctrl-C
         if line.startswith("eval step 40"):
