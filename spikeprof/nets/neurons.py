@@ -19,6 +19,11 @@ Conventions shared by both neurons (snnTorch's, with its default ``reset_delay=T
 
 * Surrogate gradient: arctangent, ``dS/dm = (alpha/2) / (1 + (pi/2 * alpha * (m - V_th))^2)``
   with ``alpha = 2`` (snnTorch's ``surrogate.atan`` default).
+* Two paths, same spikes and membranes bit for bit, gradients equal to float rounding: the
+  fused kernels of ``spikeprof.nets.lif_kernels`` (one autograd Function per call, all its T
+  steps) and the per-step reference path (a few graph nodes per step; the default, see
+  ``lif_kernels._FUSED`` for the measurements). A neuron's ``fused`` (None: follow
+  ``lif_kernels.set_fused`` / ``fused_kernels``) picks one.
 
 Every spiking-neuron class here sets ``spike_kind`` (``"binary"`` or ``"ternary"``) so the
 profiler can tell spike alphabets apart. Both derive from ``LeakyNeuron`` (state, reset,
@@ -36,6 +41,14 @@ import torch
 from torch import nn
 
 from spikeprof.errors import SpikeprofError
+from spikeprof.nets import lif_kernels
+from spikeprof.nets.lif_kernels import (  # noqa: F401  (the switch, re-exported)
+    BinaryLIFSteps,
+    TernaryLIFSteps,
+    atan_backward,
+    fused_kernels,
+    set_fused,
+)
 
 TAU_M = 2.0
 """Membrane time constant from the paper's Appendix C table, in time steps."""
@@ -52,15 +65,7 @@ def atan_surrogate_grad(shifted_mem: torch.Tensor, alpha: float = ATAN_ALPHA) ->
     return (alpha / 2) / (1 + (math.pi / 2 * alpha * shifted_mem) ** 2)
 
 
-def _atan_backward(grad_spk: torch.Tensor, mem: torch.Tensor, threshold: float, alpha: float) -> torch.Tensor:
-    """``grad_spk * atan'(mem - threshold)`` in one buffer and three passes (the maps are large)."""
-    denom = torch.sub(mem, threshold)
-    torch.addcmul(_ONE.to(mem), denom, denom, value=(math.pi / 2 * alpha) ** 2, out=denom)
-    grad = torch.div(grad_spk, denom, out=denom)
-    return grad if alpha == 2.0 else grad.mul_(alpha / 2)
-
-
-_ONE = torch.ones(())
+_atan_backward = atan_backward  # one buffer, three passes (the maps are large); shared with the kernels
 
 _NO_STATE: dict[torch.device, torch.Tensor] = {}
 
@@ -132,15 +137,18 @@ class LeakyNeuron(nn.Module):
     A subclass sets ``spike_kind`` and implements ``_integrate(input_) -> new membrane`` (from
     ``self.mem`` and the detached last spikes ``self._last_spk``), ``_fire(mem) -> spikes`` (with
     the surrogate gradient) and ``_spikes_of(mem)`` (the spikes a given membrane emits, for the
-    reset after an explicit ``mem``). It has no ``__init__``: a subclass calls its own base's
-    and then ``_init_state(steps_per_call)``.
+    reset after an explicit ``mem``): the per-step reference path; and ``_fused(input_, mem0,
+    spk0, steps) -> (spikes, last membrane)``, all T steps in one kernel call. It has no
+    ``__init__``: a subclass calls its own base's and then ``_init_state(steps_per_call, fused)``.
     """
 
     spike_kind: str
     steps_per_call: int
+    fused: bool | None
 
-    def _init_state(self, steps_per_call: int) -> None:
+    def _init_state(self, steps_per_call: int, fused: bool | None = None) -> None:
         self.steps_per_call = _check_steps(steps_per_call)
+        self.fused = None if fused is None else bool(fused)
         self._last_spk: torch.Tensor | None = None
 
     def reset_mem(self) -> torch.Tensor:
@@ -161,7 +169,25 @@ class LeakyNeuron(nn.Module):
             self.mem = mem
             self._last_spk = self._spikes_of(mem)
         steps = self.steps_per_call
+        if self.fused if self.fused is not None else lif_kernels.fused_enabled():
+            return self._fused_steps(input_, steps)
         return self._step(input_) if steps == 1 else run_steps(self._step, input_, steps)
+
+    def _fused_steps(self, input_: torch.Tensor, steps: int):
+        size, rest = divmod(input_.shape[0], steps)
+        if rest:
+            raise ValueError(f"first dimension {input_.shape[0]} is not a multiple of num_steps {steps}")
+        block = (size, *input_.shape[1:])
+        if self._last_spk is None or self.mem.shape != block:  # fresh, as in ``_step``
+            mem0 = spk0 = None
+        else:
+            mem0, spk0 = self.mem, self._last_spk.detach()
+        spk, mem = self._fused(input_, mem0, spk0, steps)
+        self.mem, self._last_spk = mem, spk[-size:]
+        return spk, mem
+
+    def _fused(self, input_, mem0, spk0, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+        raise NotImplementedError
 
     def _step(self, input_: torch.Tensor):
         if self.mem.shape != input_.shape or self._last_spk is None:
@@ -194,7 +220,8 @@ class BinaryLeaky(LeakyNeuron, snn.Leaky):
 
     ``inplace=True`` (like ``nn.ReLU(inplace=True)``) builds the membrane in the input
     current's storage: for large temporaries such as an attention map that nothing else reads.
-    ``steps_per_call``: time steps per call (see the module docstring).
+    ``steps_per_call``: time steps per call; ``fused``: which path a multi-step call takes (see
+    the module docstring).
     """
 
     spike_kind = "binary"
@@ -206,9 +233,10 @@ class BinaryLeaky(LeakyNeuron, snn.Leaky):
         alpha: float = ATAN_ALPHA,
         inplace: bool = False,
         steps_per_call: int = 1,
+        fused: bool | None = None,
     ):
         super().__init__(beta=beta, threshold=threshold, reset_mechanism="subtract")  # snn.Leaky's
-        self._init_state(steps_per_call)
+        self._init_state(steps_per_call, fused)
         self.alpha = float(alpha)
         self.inplace = bool(inplace)
         # Plain floats for the hot path; the snnTorch buffers stay for compatibility.
@@ -246,6 +274,13 @@ class BinaryLeaky(LeakyNeuron, snn.Leaky):
     def _spikes_of(self, mem: torch.Tensor) -> torch.Tensor:
         return (mem > self._threshold).to(mem.dtype)
 
+    def _fused(self, input_, mem0, spk0, steps):
+        spk, mem = BinaryLIFSteps.apply(
+            input_, mem0, spk0, steps, self._beta, self._threshold, self.alpha, self.inplace
+        )
+        # In place, the Function returns the whole trace (the input's storage): keep the last step.
+        return spk, mem[-(input_.shape[0] // steps) :] if self.inplace and steps > 1 else mem
+
 
 class TernaryLeaky(LeakyNeuron):
     """Ternary LIF with one membrane and asymmetric thresholds (the paper's TSN).
@@ -271,6 +306,7 @@ class TernaryLeaky(LeakyNeuron):
         threshold_neg: float = -4.0,
         alpha: float = ATAN_ALPHA,
         steps_per_call: int = 1,
+        fused: bool | None = None,
     ):
         super().__init__()
         if not threshold_neg < 0 < threshold_pos:
@@ -280,7 +316,7 @@ class TernaryLeaky(LeakyNeuron):
         self.threshold_neg = float(threshold_neg)
         self.alpha = float(alpha)
         self.register_buffer("mem", torch.zeros(0), persistent=False)
-        self._init_state(steps_per_call)
+        self._init_state(steps_per_call, fused)
 
     def extra_repr(self) -> str:
         return f"beta={self.beta:.4f}, threshold_pos={self.threshold_pos}, threshold_neg={self.threshold_neg}"
@@ -296,6 +332,11 @@ class TernaryLeaky(LeakyNeuron):
 
     def _spikes_of(self, mem: torch.Tensor) -> torch.Tensor:
         return (mem >= self.threshold_pos).to(mem.dtype) - (mem <= self.threshold_neg).to(mem.dtype)
+
+    def _fused(self, input_, mem0, spk0, steps):
+        return TernaryLIFSteps.apply(
+            input_, mem0, spk0, steps, self.beta, self.threshold_pos, self.threshold_neg, self.alpha
+        )
 
 
 def spiking_neurons(model: nn.Module) -> Iterator[nn.Module]:
