@@ -2,9 +2,10 @@
 
 Both take time-batched token tensors ``xq [T*B, Nq, D]`` (queries) and ``xkv [T*B, Nk, D]``
 (keys and values), step t in rows ``t*B .. t*B+B-1``, and return spikes ``[T*B, Nq, D]``.
-Linear projections, batch norms and spiking neurons run over all T steps in one call (the
-neurons with ``steps_per_call = T``, see ``spikeprof.nets.neurons.step_over_time``), except
-TTSA's attention-map neuron, which runs one step per call.
+Linear projections, batch norms and spiking neurons run over all T steps in one call (all with
+``steps_per_call = T``, see ``spikeprof.nets.neurons.step_over_time`` and
+``spikeprof.nets.blocks.time_batched``), except TTSA's attention-map neuron, which runs one step
+per call, and the attention products, which have no weights.
 
 Every piece of non-spiking arithmetic is a module of its own so a module-scoped profiler can
 name it: ``TokenBatchNorm`` for BN, ``Scale`` for the omega multiply.
@@ -20,6 +21,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from spikeprof.nets.blocks import time_batched
 from spikeprof.nets.neurons import BinaryLeaky, TernaryLeaky, step_over_time
 
 
@@ -61,8 +63,8 @@ class _SpikingAttentionBase(nn.Module):
         if d_model % num_heads:
             raise ValueError(f"d_model {d_model} is not divisible by num_heads {num_heads}")
         self.d_model, self.num_heads, self.num_steps = d_model, num_heads, num_steps
-        self.out_proj = nn.Linear(d_model, d_model, bias=False)
-        self.out_bn = TokenBatchNorm(d_model)
+        self.out_proj = time_batched(nn.Linear(d_model, d_model, bias=False), num_steps)
+        self.out_bn = time_batched(TokenBatchNorm(d_model), num_steps)
         self.out_lif = BinaryLeaky(beta=beta, threshold=threshold, steps_per_call=num_steps)
 
     def _project_out(self, heads: torch.Tensor) -> torch.Tensor:
@@ -100,8 +102,8 @@ class SpikingCrossAttention(_SpikingAttentionBase):
             raise ValueError(f"order must be 'qk_first' or 'kv_first', got {order!r}")
         self.order = order
         for name in ("q", "k", "v"):
-            setattr(self, f"{name}_proj", nn.Linear(d_model, d_model, bias=False))
-            setattr(self, f"{name}_bn", TokenBatchNorm(d_model))
+            setattr(self, f"{name}_proj", time_batched(nn.Linear(d_model, d_model, bias=False), num_steps))
+            setattr(self, f"{name}_bn", time_batched(TokenBatchNorm(d_model), num_steps))
             lif = BinaryLeaky(beta=beta, threshold=threshold, steps_per_call=num_steps)
             setattr(self, f"{name}_lif", lif)
         self.scale = Scale(attn_scale)
@@ -151,8 +153,8 @@ class TernaryTemporalAttention(_SpikingAttentionBase):
     ):
         super().__init__(d_model, num_heads, num_steps, beta, threshold)
         for name in ("q", "k"):
-            setattr(self, f"{name}_proj", nn.Linear(d_model, d_model, bias=False))
-            setattr(self, f"{name}_bn", TokenBatchNorm(d_model))
+            setattr(self, f"{name}_proj", time_batched(nn.Linear(d_model, d_model, bias=False), num_steps))
+            setattr(self, f"{name}_bn", time_batched(TokenBatchNorm(d_model), num_steps))
             setattr(
                 self,
                 f"{name}_tsn",
@@ -163,7 +165,7 @@ class TernaryTemporalAttention(_SpikingAttentionBase):
                     steps_per_call=num_steps,
                 ),
             )
-        self.v_proj = nn.Linear(d_model, d_model)
+        self.v_proj = time_batched(nn.Linear(d_model, d_model), num_steps)
         self.scale = Scale(attn_scale) if attn_scale is not None else None
         # In place: the map Q K^T of one step is a temporary that only this neuron reads. One step per
         # call: the map is computed, spiked and applied to V step by step.

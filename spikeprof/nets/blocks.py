@@ -1,17 +1,36 @@
 """The layers the paper's Q-networks are assembled from: conv stacks, token embedding, cross blocks,
 the Q head. Each takes an explicit activation: ``neuron=None`` for ReLU (the ANNs), or a ``LIFSpec``
-for binary LIF neurons over T time steps (the spiking nets, time-batched ``[T*B, ...]`` tensors)."""
+for binary LIF neurons over T time steps (the spiking nets, time-batched ``[T*B, ...]`` tensors).
+
+Every stateless layer of a spiking net that runs on ``[T*B, ...]`` declares ``steps_per_call = T``
+(``time_batched``), the same instance attribute as the multi-step neurons: a profiler then knows
+one call runs T time steps (its weights are read once per step on a dense accelerator)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import torch
 from torch import nn
 
 from spikeprof.nets.neurons import DEFAULT_BETA, BinaryLeaky, step_over_time
 from spikeprof.sim.actions import NUM_ACTIONS
+
+M = TypeVar("M", bound=nn.Module)
+
+
+def time_batched(module: M, num_steps: int | None) -> M:
+    """``module`` with ``steps_per_call = num_steps`` when it runs ``num_steps`` time-batched steps per
+    call (``[T*B, ...]``); unchanged for ``None`` (a non-spiking net: absent means 1)."""
+    if num_steps is not None:
+        module.steps_per_call = int(num_steps)
+    return module
+
+
+def _steps(neuron: LIFSpec | None) -> int | None:
+    return None if neuron is None else neuron.num_steps
 
 
 @dataclass(frozen=True)
@@ -59,7 +78,7 @@ class ConvStack(nn.Module):
         self.convs = nn.ModuleList()
         self.acts = nn.ModuleList()
         for out_channels, k, s in zip(channels, kernels, strides, strict=True):
-            self.convs.append(nn.Conv2d(in_channels, out_channels, k, s))
+            self.convs.append(time_batched(nn.Conv2d(in_channels, out_channels, k, s), _steps(neuron)))
             self.acts.append(_activation(neuron))
             in_channels = out_channels
 
@@ -70,11 +89,12 @@ class ConvStack(nn.Module):
 
 
 class TokenEmbedding(nn.Module):
-    """Feature map ``[N', C, h, w]`` -> tokens ``[N', h*w, d_model]``: Linear plus learnable position."""
+    """Feature map ``[N', C, h, w]`` -> tokens ``[N', h*w, d_model]``: Linear plus learnable position
+    (``num_steps``: T of a spiking net, whose ``N' = T*B``; None for an ANN)."""
 
-    def __init__(self, in_channels: int, d_model: int, num_tokens: int):
+    def __init__(self, in_channels: int, d_model: int, num_tokens: int, num_steps: int | None = None):
         super().__init__()
-        self.proj = nn.Linear(in_channels, d_model)
+        self.proj = time_batched(nn.Linear(in_channels, d_model), num_steps)
         self.pos = nn.Parameter(torch.randn(num_tokens, d_model) * 0.02)
 
     def forward(self, fmap: torch.Tensor) -> torch.Tensor:
@@ -106,13 +126,14 @@ class SpikingCrossBlock(nn.Module):
     def __init__(self, attn: nn.Module, d_model: int, d_ff: int, neuron: LIFSpec):
         super().__init__()
         self.neuron = neuron
-        self.norm_q = nn.LayerNorm(d_model)
-        self.norm_kv = nn.LayerNorm(d_model)
+        steps = neuron.num_steps
+        self.norm_q = time_batched(nn.LayerNorm(d_model), steps)
+        self.norm_kv = time_batched(nn.LayerNorm(d_model), steps)
         self.attn = attn
-        self.norm_ff = nn.LayerNorm(d_model)
-        self.ff1 = nn.Linear(d_model, d_ff)
+        self.norm_ff = time_batched(nn.LayerNorm(d_model), steps)
+        self.ff1 = time_batched(nn.Linear(d_model, d_ff), steps)
         self.ff_lif = neuron.make()
-        self.ff2 = nn.Linear(d_ff, d_model)
+        self.ff2 = time_batched(nn.Linear(d_ff, d_model), steps)
 
     def forward(self, xq: torch.Tensor, xkv: torch.Tensor) -> torch.Tensor:
         x = xq + self.attn(self.norm_q(xq), self.norm_kv(xkv))
@@ -126,9 +147,9 @@ class QHead(nn.Module):
     def __init__(self, in_features: int, hidden: int, neuron: LIFSpec | None = None):
         super().__init__()
         self.neuron = neuron
-        self.fc1 = nn.Linear(in_features, hidden)
+        self.fc1 = time_batched(nn.Linear(in_features, hidden), _steps(neuron))
         self.act = _activation(neuron)
-        self.fc2 = nn.Linear(hidden, NUM_ACTIONS)
+        self.fc2 = time_batched(nn.Linear(hidden, NUM_ACTIONS), _steps(neuron))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.fc2(_activate(self.act, self.fc1(x), self.neuron))

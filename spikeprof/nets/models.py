@@ -114,7 +114,9 @@ class MMDQN(QNetwork):
             stack = ConvStack(shape[0], cfg["channels"], kernels, strides, neuron)
             setattr(self, f"{name}_conv", stack)
             num_tokens = grids[name][0] * grids[name][1]
-            setattr(self, f"{name}_embed", TokenEmbedding(cfg["channels"][-1], d_model, num_tokens))
+            steps = self.num_steps if spiking else None
+            embed = TokenEmbedding(cfg["channels"][-1], d_model, num_tokens, steps)
+            setattr(self, f"{name}_embed", embed)
         self.query_key = cfg["query_modality"]
         self.kv_key = "bev" if self.query_key == "lidar" else "lidar"
         num_queries = math.prod(grids[self.query_key])

@@ -25,9 +25,17 @@ and ``optable`` for which aten op gets which, ``leaves`` for module rules. Ops w
 are listed in ``ProfileResult.unclassified`` (or raise with ``strict=True``), never counted as
 0.
 
-Multi-step neurons: a spiking neuron with the instance attribute ``steps_per_call = T``
+Multi-step calls: a spiking neuron with the instance attribute ``steps_per_call = T``
 (absent = 1) takes a time-batched current ``[T*B, ...]`` and returns spikes ``[T*B, ...]``
 (step t in rows ``t*B .. (t+1)*B-1``) in one call; each block is counted as its own time step.
+Any other module may declare it too: a stateless layer (Linear, Conv2d, ...) that runs T
+time-batched steps in one call sets ``steps_per_call = T``, so its weights count as read once
+per time step (memory traffic; its operation counts do not depend on it).
+
+Memory traffic: ``layer.traffic["dense"]`` / ``["event"]`` (``Traffic``: weights, inputs,
+outputs, state, spikes_routed in bytes, and fallback_ops), ``step.traffic`` per time step of a
+neuron layer, ``result.traffic("event")`` for the model; the two dataflows and their rules are
+in ``traffic`` (``address_bytes``: bytes per routed spike event, default ``ADDRESS_BYTES`` = 4).
 
 Extending the counts::
 
@@ -58,12 +66,22 @@ from spikeprof.errors import SpikeprofError, check_choice
 from spikeprof.profiler import leaves, optable, rules
 from spikeprof.profiler.counters import Counters
 from spikeprof.profiler.dispatch import CountingMode
-from spikeprof.profiler.result import LayerProfile, ProfileResult, StepProfile, UnclassifiedOp
+from spikeprof.profiler.result import LayerProfile, ProfileResult, StepProfile, Traffic, UnclassifiedOp
 from spikeprof.profiler.scopes import CallLog, ModuleTable, ScopeStack, ScopeTracker
 from spikeprof.profiler.spikes import RESET_ADDS_PER_SPIKE, NeuronRecorder, find_neurons
 from spikeprof.profiler.synaptic import OperandClassifier
+from spikeprof.profiler.traffic import ADDRESS_BYTES, layer_traffic, step_traffic
 
-__all__ = ["LayerProfile", "ProfileResult", "Profiler", "StepProfile", "UnclassifiedOp", "profile"]
+__all__ = [
+    "ADDRESS_BYTES",
+    "LayerProfile",
+    "ProfileResult",
+    "Profiler",
+    "StepProfile",
+    "Traffic",
+    "UnclassifiedOp",
+    "profile",
+]
 
 SEQUENCES = ("forward", "manual")
 
@@ -86,6 +104,7 @@ class Profiler:
         strict: bool = False,
         extra_rules: Mapping | None = None,
         module_rules: Mapping | None = None,
+        address_bytes: int = ADDRESS_BYTES,
     ):
         if not isinstance(model, nn.Module):
             raise SpikeprofError(f"can only profile a torch.nn.Module, got {type(model).__name__}")
@@ -94,6 +113,9 @@ class Profiler:
         self._check_sequence = sequence is None
         self.sequence = check_choice("sequence", "forward" if sequence is None else sequence, SEQUENCES)
         self.strict = strict
+        if type(address_bytes) is not int or address_bytes < 0:
+            raise SpikeprofError(f"address_bytes must be a non-negative int, got {address_bytes!r}")
+        self.address_bytes = address_bytes
         self._op_rules = optable.rule_table(extra_rules)
         self._table = ModuleTable(model)
         self._neurons = find_neurons(model)
@@ -101,7 +123,7 @@ class Profiler:
             self._table.modules, leaves.module_rule_table(module_rules), set(self._neurons)
         )
         self._log = CallLog(len(self._table), self.sequence)
-        self._counters = Counters(len(self._table), outside=self._outside)
+        self._counters = Counters(len(self._table), outside=self._outside, modules=self._table.modules)
         self._recorder = NeuronRecorder(
             self._neurons, self._table.modules, self._table.names, self._counters, self._log
         )
@@ -170,9 +192,14 @@ class Profiler:
     def result(self) -> ProfileResult:
         """The counts so far (one host read of the device accumulators)."""
         raw = self._counters.read()
+        address = self.address_bytes
         steps_by_layer: dict[int, list[StepProfile]] = {}
+        neuron_bytes: dict[int, int] = {}
         for (layer, t), step in sorted(raw.steps.items()):
-            steps_by_layer.setdefault(layer, []).append(StepProfile(t, step.numel, step.pos, step.neg))
+            traffic = step_traffic(step.nbytes, step.pos + step.neg, address)
+            profile_t = StepProfile(t, step.numel, step.pos, step.neg, traffic)
+            steps_by_layer.setdefault(layer, []).append(profile_t)
+            neuron_bytes[layer] = neuron_bytes.get(layer, 0) + step.nbytes
         layers = []
         names, modules = self._table.names, self._table.modules
         for index, totals in enumerate(raw.layers):
@@ -210,6 +237,7 @@ class Profiler:
                     spikes_pos=pos,
                     spikes_neg=neg,
                     steps=steps,
+                    traffic=layer_traffic(totals, neuron_bytes.get(index, 0), pos + neg, address),
                 )
             )
         unclassified = (
@@ -230,6 +258,7 @@ def profile(
     strict: bool = False,
     extra_rules: Mapping | None = None,
     module_rules: Mapping | None = None,
+    address_bytes: int = ADDRESS_BYTES,
 ) -> Profiler:
     """Profile ``model`` inside a ``with`` block; see the module docstring.
 
@@ -242,7 +271,13 @@ def profile(
     for the rule objects; a plain callable ``fn(args, kwargs, out) -> {column: (adds, mults)}``
     also works). ``module_rules``: {module class (exact): ``leaves`` rule or callable
     ``fn(module, x) -> {column: (adds, mults)} | None``}, on top of the built-in ones.
+    ``address_bytes``: bytes per routed spike event in the event dataflow's memory traffic.
     """
     return Profiler(
-        model, sequence=sequence, strict=strict, extra_rules=extra_rules, module_rules=module_rules
+        model,
+        sequence=sequence,
+        strict=strict,
+        extra_rules=extra_rules,
+        module_rules=module_rules,
+        address_bytes=address_bytes,
     )

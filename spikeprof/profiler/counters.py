@@ -8,12 +8,15 @@ are deferred: synaptic ops leave private operand copies grouped by op site (see
 are reduced into per-layer int64 device accumulators with a few bulk ops per group: the same
 op site or neuron layer across many forwards is one batch, which costs far fewer small device
 ops than counting every call on its own. ``read`` moves the totals to the host once.
+
+Memory traffic (``traffic``): the dense-dataflow bytes are host ints per layer; the event
+dataflow's are extra columns of the same synaptic fold; a neuron's bytes per step are host ints.
 """
 
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -23,6 +26,7 @@ from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import rules
 from spikeprof.profiler.records import SynapticRecord
 from spikeprof.profiler.synaptic import FLOAT32_EXACT, finalise, fold_group
+from spikeprof.profiler.traffic import FOLD_COLUMNS, event_terms
 
 FOLD_EVERY = 2048  # pending records (synaptic ops + neuron calls)
 FOLD_BYTES = 64 * 2**20  # pending held tensors, bytes
@@ -47,7 +51,8 @@ _DENSE_MACS = 2 * len(rules.OTHER_COLUMNS)
 _INPUT_NUMEL = _DENSE_MACS + 1
 _SYNAPTIC_OPS = _DENSE_MACS + 2
 _NEURON_OUTPUTS = _DENSE_MACS + 3
-_HOST_COLUMNS = _DENSE_MACS + 4
+_BYTES = _DENSE_MACS + 4  # dense-dataflow weights (bias included, x steps), inputs, outputs; bias bytes
+_HOST_COLUMNS = _BYTES + 4
 
 
 class LayerTotals(NamedTuple):
@@ -61,6 +66,8 @@ class LayerTotals(NamedTuple):
     macs: int
     acs: int
     input_nnz: int
+    dense_bytes: tuple[int, int, int, int]  # synaptic weights (bias included), inputs, outputs; bias
+    event_bytes: tuple[int, ...]  # ``traffic.event_terms`` columns, summed
 
 
 class StepTotals(NamedTuple):
@@ -69,6 +76,7 @@ class StepTotals(NamedTuple):
     numel: int
     pos: int
     neg: int
+    nbytes: int  # outputs x itemsize
 
 
 @dataclass
@@ -89,6 +97,7 @@ class _SynGroup:
     b_mult: list[int] = field(default_factory=list)
     a_pending: list = field(default_factory=list)
     b_pending: list = field(default_factory=list)
+    op_bytes: list = field(default_factory=list)  # ``records.OpBytes`` rows, params x steps per call
 
 
 @dataclass(slots=True)
@@ -104,11 +113,18 @@ class Counters:
     """Accumulators for ``n_layers`` module scopes.
 
     ``outside()``: a context in which the folds' own device ops run uncounted (the dispatch
-    mode's ``outside`` while profiling, else nothing).
+    mode's ``outside`` while profiling, else nothing). ``modules[row]``: the module of each row,
+    whose ``steps_per_call`` (absent = 1) scales the weight reads of its synaptic ops.
     """
 
-    def __init__(self, n_layers: int, outside: Callable[[], contextlib.AbstractContextManager]):
+    def __init__(
+        self,
+        n_layers: int,
+        outside: Callable[[], contextlib.AbstractContextManager],
+        modules: Sequence[object] | None = None,
+    ):
         self.n_layers = n_layers
+        self.modules = modules
         self.host = [[0] * _HOST_COLUMNS for _ in range(n_layers)]
         self.outside = outside
         self._pending = 0  # records not yet folded
@@ -117,6 +133,7 @@ class Counters:
         self._syn_acc: torch.Tensor | None = None  # (n_layers, 3): macs, acs, input nnz
         self._step_key: dict[tuple[int, int], int] = {}
         self._step_numel: list[int] = []
+        self._step_bytes: list[int] = []
         self._spk_pending: dict[tuple, _SpikeGroup] = {}
         self._spk_acc: torch.Tensor | None = None  # (n_keys, 2): +1 and -1 spikes
 
@@ -125,12 +142,25 @@ class Counters:
         row[i] += adds
         row[i + 1] += mults
 
-    def add_synaptic(self, layer: int, record: SynapticRecord) -> None:
-        """One synaptic op (``synaptic.matmul_record`` / ``conv_record``)."""
+    def add_synaptic(self, layer: int, record: SynapticRecord, bias_bytes: int = 0) -> None:
+        """One synaptic op (``synaptic.matmul_record`` / ``conv_record``), with ``bias_bytes`` of bias."""
         row = self.host[layer]
         row[_DENSE_MACS] += record.dense
         row[_INPUT_NUMEL] += record.in_numel
         row[_SYNAPTIC_OPS] += 1
+        op_bytes = record.traffic
+        steps = 1 if self.modules is None else self.modules[layer].__dict__.get("steps_per_call", 1)
+        if steps != 1:
+            if type(steps) is not int or steps < 1:
+                raise SpikeprofError(
+                    f"layer {layer} ({type(self.modules[layer]).__name__}) has steps_per_call={steps!r}; "
+                    "it must be a positive int"
+                )
+            op_bytes = (steps * op_bytes[0], *op_bytes[1:])
+        row[_BYTES] += op_bytes[0] + steps * bias_bytes
+        row[_BYTES + 1] += op_bytes[1]
+        row[_BYTES + 2] += op_bytes[2]
+        row[_BYTES + 3] += steps * bias_bytes
         group = self._syn_groups.get(record.key)
         if group is None:
             group = self._syn_groups[record.key] = _SynGroup()
@@ -138,6 +168,7 @@ class Counters:
         group.dense.append(record.dense)
         group.a_mult.append(record.a_mult)
         group.b_mult.append(record.b_mult)
+        group.op_bytes.append(op_bytes)
         nbytes = 0
         if record.a_pending is not None:
             group.a_pending.append(record.a_pending)
@@ -155,13 +186,16 @@ class Counters:
         in equal blocks (counted at the next fold)."""
         numel = spikes.numel()
         per_step = numel // steps
+        step_bytes = per_step * spikes.element_size()
         keys = []
         for step in range(t, t + steps):
             key = self._step_key.get((layer, step))
             if key is None:
                 key = self._step_key[(layer, step)] = len(self._step_numel)
                 self._step_numel.append(0)
+                self._step_bytes.append(0)
             self._step_numel[key] += per_step
+            self._step_bytes[key] += step_bytes
             keys.append(key)
         self.host[layer][_NEURON_OUTPUTS] += numel
         group_key = (layer, spikes.shape, steps, spikes.device)
@@ -189,6 +223,7 @@ class Counters:
             return
         terms: list[list[torch.Tensor]] = [[] for _ in range(6)]
         host: list[list[int]] = [[], [], [], []]  # layer, dense MACs, a_mult, b_mult; in fold order
+        op_bytes: list = []
         device = next(iter(self._syn_groups)).device
         for key, group in self._syn_groups.items():
             a_copies, b_copies = group.a_pending, group.b_pending
@@ -202,15 +237,18 @@ class Counters:
             columns = (group.layers, group.dense, group.a_mult, group.b_mult)
             for column, values in zip(host, columns, strict=True):
                 column.extend(values)
+            op_bytes.extend(group.op_bytes)
         self._syn_groups = {}
         host_cols = torch.tensor(host, dtype=torch.int64)
         layers = host_cols[0].to(device)
         dense, a_mult, b_mult = (host_cols[i].to(device=device, dtype=torch.float64) for i in (1, 2, 3))
         cat = [torch.cat(column) if len(column) > 1 else column[0] for column in terms]
         macs, acs, nnz = finalise(cat, a_mult, b_mult, dense)
+        traffic = event_terms(cat, a_mult, b_mult, torch.tensor(op_bytes, dtype=torch.float64).to(device))
+        counts = torch.cat([torch.stack([macs, acs, nnz], dim=1), traffic.round().long()], dim=1)
         if self._syn_acc is None:
-            self._syn_acc = torch.zeros(self.n_layers, 3, dtype=torch.int64, device=device)
-        self._syn_acc.index_add_(0, layers, torch.stack([macs, acs, nnz], dim=1).to(self._syn_acc.device))
+            self._syn_acc = torch.zeros(self.n_layers, counts.shape[1], dtype=torch.int64, device=device)
+        self._syn_acc.index_add_(0, layers, counts.to(self._syn_acc.device))
 
     def _fold_spikes(self) -> None:
         """Count pending neuron outputs: +1s minus -1s and non-zeros per step of each call, batched
@@ -252,10 +290,11 @@ class Counters:
     def read(self) -> RawTotals:
         """Fold what is pending and copy the totals to the host (the only host sync)."""
         self.fold()
-        synaptic = self._syn_acc.tolist() if self._syn_acc is not None else [[0, 0, 0]] * self.n_layers
+        width = 3 + FOLD_COLUMNS
+        synaptic = self._syn_acc.tolist() if self._syn_acc is not None else [[0] * width] * self.n_layers
         spikes = self._spk_acc.tolist() if self._spk_acc is not None else []
         steps = {
-            (layer, t): StepTotals(self._step_numel[key], *spikes[key])
+            (layer, t): StepTotals(self._step_numel[key], *spikes[key], self._step_bytes[key])
             for (layer, t), key in self._step_key.items()
         }
         layers = [
@@ -265,7 +304,9 @@ class Counters:
                 row[_INPUT_NUMEL],
                 row[_SYNAPTIC_OPS],
                 row[_NEURON_OUTPUTS],
-                *syn,
+                *syn[:3],
+                tuple(row[_BYTES : _BYTES + 4]),
+                tuple(syn[3:]),
             )
             for row, syn in zip(self.host, synaptic, strict=True)
         ]

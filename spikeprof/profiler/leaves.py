@@ -54,7 +54,7 @@ class Linear:
             return False  # let aten raise its own error
         m = x.numel() // k if k else 0
         record = matmul_record(x.reshape(1, m, k), w.t().unsqueeze(0), ctx.classifier)
-        ctx.counters.add_synaptic(index, record)
+        ctx.counters.add_synaptic(index, record, 0 if bias is None else bias.numel() * bias.element_size())
         if bias is not None:
             ctx.counters.add_other(index, rules.ELEMENTWISE, m * n, 0)
         return True
@@ -86,8 +86,9 @@ class Conv:
         record = conv_record(
             x, w, out_spatial, stride, padding, dilation, False, module.groups, ctx.classifier
         )
-        ctx.counters.add_synaptic(index, record)
-        if module.bias is not None:
+        bias = module.bias
+        ctx.counters.add_synaptic(index, record, 0 if bias is None else bias.numel() * bias.element_size())
+        if bias is not None:
             ctx.counters.add_other(
                 index, rules.ELEMENTWISE, x.shape[0] * w.shape[0] * math.prod(out_spatial), 0
             )

@@ -42,6 +42,22 @@ class ConvKey(NamedTuple):
     device: torch.device
 
 
+class OpBytes(NamedTuple):
+    """Host integers of one synaptic op for its memory traffic (``traffic``), in bytes.
+
+    ``a_act`` / ``b_act``: 1 when that operand is an activation (not a parameter), else 0.
+    """
+
+    params: int  # bytes of the parameter operands (weights), bias excluded, one read
+    inputs: int  # bytes of the activation operands, one read
+    outputs: int  # bytes of the output, one write
+    a_item: int  # itemsize of operand A (bytes per element)
+    b_item: int
+    out_item: int
+    a_act: int
+    b_act: int
+
+
 class SynapticRecord(NamedTuple):
     """One synaptic op: its group key, host integers, and the pending operand values (or None)."""
 
@@ -52,3 +68,4 @@ class SynapticRecord(NamedTuple):
     in_numel: int  # elements of the activation (non-parameter) operands
     a_pending: object
     b_pending: object
+    traffic: OpBytes

@@ -18,7 +18,12 @@ result partition the model's work: summing a column over layers gives the model 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+
+from spikeprof.errors import check_choice
+
+DATAFLOWS = ("dense", "event")  # see ``spikeprof.profiler.traffic``
 
 
 def _ratio(num: int, den: int) -> float:
@@ -46,6 +51,31 @@ class _SpikeRates:
 
 
 @dataclass(frozen=True)
+class Traffic:
+    """Memory traffic of one layer, time step or model under one dataflow, in bytes by category
+    (``fallback_ops``: a count of synaptic ops that fell back to the dense rule)."""
+
+    weights: int = 0  # weights and biases read (event: also the other operand of a spike product)
+    inputs: int = 0  # input activations read
+    outputs: int = 0  # outputs / spikes written
+    state: int = 0  # neuron membranes read + written (event: also the synaptic accumulators' RMW)
+    spikes_routed: int = 0  # spike events x address bytes
+    fallback_ops: int = 0
+
+    @property
+    def total(self) -> int:
+        """All bytes moved (``fallback_ops`` is a count, not bytes)."""
+        return self.weights + self.inputs + self.outputs + self.state + self.spikes_routed
+
+    def __add__(self, other: Traffic) -> Traffic:
+        return Traffic(*(getattr(self, f.name) + getattr(other, f.name) for f in fields(self)))
+
+
+def _no_traffic() -> dict[str, Traffic]:
+    return {}
+
+
+@dataclass(frozen=True)
 class StepProfile(_SpikeRates):
     """Spike counts of one neuron layer at time step ``t``, summed over sequences and batch."""
 
@@ -53,6 +83,8 @@ class StepProfile(_SpikeRates):
     neuron_outputs: int
     spikes_pos: int
     spikes_neg: int
+    # {dataflow: Traffic} of this step: the neurons' state and outputs / spikes, bytes
+    traffic: Mapping[str, Traffic] = field(default_factory=_no_traffic, hash=False)
 
 
 @dataclass(frozen=True)
@@ -81,6 +113,7 @@ class LayerProfile(_SpikeRates):
     spikes_pos: int = 0
     spikes_neg: int = 0
     steps: tuple[StepProfile, ...] = field(default=())
+    traffic: Mapping[str, Traffic] = field(default_factory=_no_traffic, hash=False)  # {dataflow: bytes}
 
     @property
     def other_ops(self) -> int:
@@ -129,6 +162,21 @@ class ProfileResult:
     def total(self, column: str) -> int:
         """Sum of an integer column over all layers (e.g. ``"acs"``)."""
         return sum(getattr(layer, column) for layer in self.layers)
+
+    def traffic(self, dataflow: str = "event") -> Traffic:
+        """Memory traffic of the whole model under ``dataflow`` (``"dense"`` / ``"event"``), bytes."""
+        check_choice("dataflow", dataflow, DATAFLOWS)
+        return sum((layer.traffic.get(dataflow, Traffic()) for layer in self.layers), Traffic())
+
+    def traffic_per_step(self, dataflow: str = "event") -> dict[int, Traffic]:
+        """{time step t: neuron layers' traffic at t} under ``dataflow`` (synaptic layers have totals
+        per layer only, see ``spikeprof.profiler.traffic``)."""
+        check_choice("dataflow", dataflow, DATAFLOWS)
+        per_step: dict[int, Traffic] = {}
+        for layer in self.neuron_layers:
+            for step in layer.steps:
+                per_step[step.t] = per_step.get(step.t, Traffic()) + step.traffic.get(dataflow, Traffic())
+        return dict(sorted(per_step.items()))
 
     @property
     def neuron_layers(self) -> tuple[LayerProfile, ...]:

@@ -204,8 +204,12 @@ class Product:
 
         def handle(func, args, kwargs, layer):
             out = func(*args, **kwargs)
+            bias_bytes = 0
             if biased:
                 a, b = args[1], args[2]
+                bias = args[0]  # its bytes count as weights (the bias of nn.Linear's addmm)
+                if isinstance(bias, torch.Tensor):
+                    bias_bytes = bias.numel() * bias.element_size()
                 counters.add_other(layer, ELEMENTWISE, out.numel(), 0)
                 if kwargs.get("alpha", 1) != 1 or kwargs.get("beta", 1) not in (0, 1):
                     counters.add_other(layer, SCALE, 0, out.numel())
@@ -217,7 +221,7 @@ class Product:
                 b = b.unsqueeze(1)
             if a.dim() == 2:
                 a, b = a.unsqueeze(0), b.unsqueeze(0)
-            counters.add_synaptic(layer, matmul_record(a, b, classifier))
+            counters.add_synaptic(layer, matmul_record(a, b, classifier), bias_bytes)
             return out
 
         return handle
@@ -239,7 +243,8 @@ class Convolution:
             record = conv_record(
                 x, w, tuple(out.shape[2:]), stride, padding, dilation, transposed, groups, classifier
             )
-            counters.add_synaptic(layer, record)
+            bias_bytes = 0 if bias is None else bias.numel() * bias.element_size()
+            counters.add_synaptic(layer, record, bias_bytes)
             if bias is not None:
                 counters.add_other(layer, ELEMENTWISE, out.numel(), 0)
             return out

@@ -37,9 +37,10 @@ from math import prod
 
 import torch
 
-from spikeprof.profiler.records import ConvKey, MatmulKey, SynapticRecord
+from spikeprof.profiler.records import ConvKey, MatmulKey, OpBytes, SynapticRecord
 
 FLOAT32_EXACT = 2**24  # float32 sums of 0/1 values are exact below this many elements
+_op_bytes = tuple.__new__  # an ``OpBytes`` without the NamedTuple's Python-level __new__ (hot path)
 
 
 def is_spike_tensor(x: torch.Tensor) -> bool:
@@ -134,7 +135,26 @@ def matmul_record(
     rb, pb, fb = _side(b, classifier, (2,) if both else None, True)
     in_numel = (a.numel() if ra == INPUT else 0) + (b.numel() if rb == INPUT else 0)
     key = MatmulKey("mm", ra, rb, (batch, m, k, n), fa, fb, _pending_dtype(pa), _pending_dtype(pb), b.device)
-    return SynapticRecord(key, batch * m * k * n, n, m, in_numel, pa, pb)
+    b_item = b.element_size()
+    a_item = b_item if a is None else a.element_size()
+    a_act = a is None or ra == INPUT  # a=None: an activation known by its shape (SDPA's probabilities)
+    a_bytes = batch * m * k * a_item
+    b_bytes = b.numel() * b_item
+    b_act = rb == INPUT
+    traffic = _op_bytes(
+        OpBytes,
+        (
+            (0 if a_act else a_bytes) + (0 if b_act else b_bytes),
+            (a_bytes if a_act else 0) + (b_bytes if b_act else 0),
+            batch * m * n * b_item,
+            a_item,
+            b_item,
+            b_item,
+            int(a_act),
+            int(b_act),
+        ),
+    )
+    return SynapticRecord(key, batch * m * k * n, n, m, in_numel, pa, pb, traffic)
 
 
 def _pending_dtype(p):
@@ -246,7 +266,24 @@ def conv_record(
         _pending_dtype(aw),
         x.device,
     )
-    return SynapticRecord(key, dense, out_channels_per_group, uses_per_weight, in_numel, ax, aw)
+    x_item, w_item = x.element_size(), w.element_size()
+    x_bytes, w_bytes = x.numel() * x_item, w.numel() * w_item
+    x_act, w_act = rx == INPUT, rw == INPUT
+    out_channels = w.shape[1] * groups if transposed else w.shape[0]
+    traffic = _op_bytes(
+        OpBytes,
+        (
+            (0 if x_act else x_bytes) + (0 if w_act else w_bytes),
+            (x_bytes if x_act else 0) + (w_bytes if w_act else 0),
+            x.shape[0] * out_channels * prod(out_spatial) * x_item,
+            x_item,
+            w_item,
+            x_item,
+            int(x_act),
+            int(w_act),
+        ),
+    )
+    return SynapticRecord(key, dense, out_channels_per_group, uses_per_weight, in_numel, ax, aw, traffic)
 
 
 def _mask_coincidences(
