@@ -73,3 +73,18 @@ def read_csv(path: str | os.PathLike) -> list[dict[str, str]]:
 def json_text(data: Any) -> str:
     """Indented JSON with a final newline; NaN and infinity are refused (not valid JSON)."""
     return json.dumps(data, indent=2, allow_nan=False) + "\n"
+
+
+def read_json(path: str | os.PathLike, what: str) -> Any:
+    """The JSON value in ``path``; an unreadable file or invalid JSON is a one-line SpikeprofError
+    naming ``what`` (e.g. "energy table") and the file."""
+    from spikeprof.errors import SpikeprofError
+
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise SpikeprofError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        detail = f"{exc.msg}, line {exc.lineno}" if isinstance(exc, json.JSONDecodeError) else str(exc)
+        raise SpikeprofError(f"{what} {path} is not valid JSON: {detail}") from None

@@ -167,7 +167,7 @@ def test_unreadable_user_profiles(tmp_path):
     with pytest.raises(SpikeprofError, match="cannot read hardware profile"):
         hardware.load_profile(tmp_path / "absent.json")
     (tmp_path / "bad.json").write_text("{oops")
-    with pytest.raises(SpikeprofError, match="is not JSON"):
+    with pytest.raises(SpikeprofError, match="is not valid JSON"):
         hardware.load_profile(tmp_path / "bad.json")
     with pytest.raises(SpikeprofError, match="must be a JSON object"):
         hardware.load_profile(_write(tmp_path, [1, 2]))

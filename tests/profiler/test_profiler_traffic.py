@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
 import snntorch as snn
 import torch
 from gymnasium import spaces
+from test_profiler_counts import _conv_acs_reference  # the one brute-force reference
 from torch import nn
 
 from spikeprof.errors import SpikeprofError
@@ -59,19 +58,9 @@ def test_real_valued_input_falls_back_to_dense_under_event_and_is_flagged():
 
 
 def _conv_acs_brute_force(x: torch.Tensor, conv: nn.Conv2d) -> int:
-    """For every output window and tap, count the reads of a non-zero, in-bounds input."""
-    n, c_in, h, w = x.shape
-    c_out, _, kh, kw = conv.weight.shape
-    (s, _), (p, _) = conv.stride, conv.padding
-    oh, ow = (h + 2 * p - kh) // s + 1, (w + 2 * p - kw) // s + 1
-    total = 0
-    for b, _oc, i, j, ci, ki, kj in itertools.product(
-        range(n), range(c_out), range(oh), range(ow), range(c_in), range(kh), range(kw)
-    ):
-        r, c = i * s - p + ki, j * s - p + kj
-        if 0 <= r < h and 0 <= c < w and x[b, ci, r, c] != 0:
-            total += 1
-    return total
+    """The op-count tests' brute force (every output window and tap reading a non-zero input)."""
+    return _conv_acs_reference(x, conv.weight.shape, conv.stride[0], conv.padding[0], conv.dilation[0],
+                               conv.groups)
 
 
 def test_strided_padded_conv_event_bytes_are_the_exact_fan_out():

@@ -20,11 +20,11 @@ same fields (``load_profile``).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 from spikeprof.errors import SpikeprofError
+from spikeprof.files import read_json
 from spikeprof.profiler.energy.ranges import Range, as_range, non_negative
 
 # Assumption, not a published figure: the high end of a value its source states only as a minimum
@@ -130,12 +130,7 @@ def load_profile(path: str | Path) -> HardwareProfile:
     and the file.
     """
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise SpikeprofError(f"cannot read hardware profile {path}: {exc.strerror or exc}") from None
-    except json.JSONDecodeError as exc:
-        raise SpikeprofError(f"hardware profile {path} is not JSON: {exc.msg}, line {exc.lineno}") from None
+    data = read_json(path, "hardware profile")
     if not isinstance(data, dict):
         raise SpikeprofError(f"hardware profile {path} must be a JSON object")
     known = RANGE_FIELDS + TEXT_FIELDS

@@ -7,12 +7,12 @@ compute only; the same figures, with their sources, are named constants in
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from spikeprof.errors import SpikeprofError
+from spikeprof.files import read_json
 
 
 @dataclass(frozen=True)
@@ -83,12 +83,7 @@ def get_table(name: str) -> EnergyTable:
 def load_table(path: str | Path) -> EnergyTable:
     """A user table from a JSON object: ``e_mac``, ``e_ac`` (optional ``e_add``, ``e_mult``, ``name``)."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise SpikeprofError(f"cannot read energy table {path}: {exc.strerror or exc}") from None
-    except json.JSONDecodeError as exc:
-        raise SpikeprofError(f"energy table {path} is not valid JSON: {exc.msg}, line {exc.lineno}") from None
+    data = read_json(path, "energy table")
     if not isinstance(data, dict):
         raise SpikeprofError(f"energy table {path} must be a JSON object with keys e_mac and e_ac")
     unknown = sorted(set(data) - set(_JSON_KEYS))
