@@ -1,0 +1,160 @@
+"""Break-even input spike density: where a spiking layer's energy equals its ANN counterpart's.
+
+For a synaptic layer with weights whose activation input is a spike tensor (dense MACs > 0, no MACs,
+dense weight traffic > 0; attention products of two activations are left out: their ACs are
+coincidences, quadratic in density), every estimator is linear in the input density ``d``:
+events = d x input numel, ACs = events x the measured mean fan-out (ACs / input non-zeros), the
+event dataflow's weight reads and accumulator read-modify-writes are linear in ACs (its bias
+reads are fixed), and the input events are routed to the layer (``hardware``: events x
+spike_routed; ``memory`` under ``event``: events x address bytes at the layer's activation level).
+So ``E_snn(d) = fixed + slope x d``, evaluated at d = 0 and d = 1. ``paper`` reads ``d`` as its
+density: ``E_snn(d) = dense_macs x E_AC x d``.
+
+The ANN counterpart is the same layer run densely for one time step per decision: MACs =
+dense_macs / T, no ACs, the dense dataflow's traffic / T (weights read once per step), other ops / T,
+its memory placed as the spiking layer's. Break-even ``d* = (E_ann - fixed) / slope``: below d*
+the spiking layer costs less. ``d* >= 1``: the spiking layer always wins; ``d* <= 0``: it never
+does; slope 0: no break-even (None). Low / high: d* with every constant at its low (resp. high)
+end in both nets, the smaller and the larger of the two (a sensitivity, not an interval bound).
+Whole net (``layer = "(net)"``): all such layers together at one common input density.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, replace
+
+from spikeprof.profiler.energy.estimators import ESTIMATORS, EstimatorInfo, get_estimator
+from spikeprof.profiler.energy.models import Context
+from spikeprof.profiler.energy.ranges import Range
+from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES, EnergyTable
+from spikeprof.profiler.result import LayerProfile, ProfileResult, Traffic
+
+NET = "(net)"
+ENDS = ("low", "central", "high")
+
+
+@dataclass(frozen=True)
+class BreakEven:
+    """One row: ``density`` measured (input non-zeros / numel), ``breakeven`` d* (central; None: slope 0),
+    ``low`` / ``high`` d* at the constants' low / high ends, ``verdict``; energies pJ, totals over the run."""
+
+    layer: str
+    estimator: str
+    dataflow: str | None
+    density: float
+    breakeven: float | None
+    low: float | None
+    high: float | None
+    verdict: str
+    snn_pj: Range  # E_snn at the measured density
+    ann_pj: Range
+
+
+def eligible(layer: LayerProfile) -> bool:
+    """A synaptic layer with weights driven by spikes only (see the module docstring)."""
+    dense = layer.traffic.get("dense", Traffic())
+    return layer.dense_macs > 0 and layer.macs == 0 and dense.weights > 0 and layer.input_nnz > 0
+
+
+def what_if(layer: LayerProfile, density: float) -> LayerProfile:
+    """``layer`` with its input density set to ``density``: ACs and event-dataflow traffic scaled."""
+    events = density * layer.input_numel
+    scale = events / layer.input_nnz
+    event = layer.traffic.get("event", Traffic())
+    itemsize = event.state / (2 * layer.acs) if layer.acs else 0.0  # accumulator bytes per AC
+    linear = layer.acs * itemsize  # weight bytes read by the events (the rest: bias, once per step)
+    fixed = max(event.weights - linear, 0)
+    scaled = replace(event, weights=fixed + linear * scale, state=event.state * scale)
+    return replace(layer, acs=layer.acs * scale, input_nnz=events, traffic={**layer.traffic, "event": scaled})
+
+
+def ann_counterpart(layer: LayerProfile, num_steps: int) -> LayerProfile:
+    """The layer run densely for one time step per decision (see the module docstring)."""
+    t = num_steps
+    dense = layer.traffic.get("dense", Traffic())
+    one_step = Traffic(dense.weights / t, dense.inputs / t, dense.outputs / t, dense.state / t)
+    return replace(layer, dense_macs=layer.dense_macs / t, macs=layer.dense_macs / t, acs=0,
+                   other_adds=layer.other_adds / t, other_mults=layer.other_mults / t,
+                   input_nnz=layer.input_numel / t, input_numel=layer.input_numel / t,
+                   traffic={"dense": one_step, "event": one_step})
+
+
+def _routing(info: EstimatorInfo, layer: LayerProfile, ctx: Context, events: float) -> Range:
+    name = info.name
+    if name.startswith("hardware"):
+        profile = ctx.hardware
+        if name.startswith("hardware:"):
+            from spikeprof.profiler.energy.hardware import PROFILES
+
+            profile = PROFILES[name.removeprefix("hardware:")]
+        routed = profile.spike_routed if profile is not None else None
+        return routed * events if routed is not None else Range.exact(0.0)
+    if name == "memory" and ctx.dataflow == "event":
+        level = ctx.act_level.get(layer.name, ctx.levels[0])
+        return level.byte_energy * (events * ctx.address_bytes)
+    return Range.exact(0.0)
+
+
+def snn_energy(info: EstimatorInfo, layer: LayerProfile, ctx: Context, density: float) -> Range:
+    """E_snn(density) of one eligible layer, pJ (totals over the run)."""
+    scaled = what_if(layer, density)
+    parts, _ = info.function(scaled, replace(ctx, density=density))
+    return Range.sum(parts.values()) + _routing(info, layer, ctx, density * layer.input_numel)
+
+
+def ann_energy(info: EstimatorInfo, layer: LayerProfile, ctx: Context) -> Range:
+    """E_ann of one layer's counterpart, pJ: one dense step per decision, dense dataflow."""
+    ann_ctx = replace(ctx, spiking=False, num_steps=1, dataflow="dense" if ctx.dataflow else None)
+    parts, _ = info.function(ann_counterpart(layer, ctx.num_steps), ann_ctx)
+    return Range.sum(parts.values())
+
+
+def _row(name: str, info: EstimatorInfo, ctx: Context, layers: list[LayerProfile]) -> BreakEven:
+    at0 = Range.sum(snn_energy(info, lay, ctx, 0.0) for lay in layers)
+    at1 = Range.sum(snn_energy(info, lay, ctx, 1.0) for lay in layers)
+    ann = Range.sum(ann_energy(info, lay, ctx) for lay in layers)
+    numel = sum(lay.input_numel for lay in layers)
+    measured = sum(lay.input_nnz for lay in layers) / numel
+    snn = Range.sum(snn_energy(info, lay, ctx, lay.input_nnz / lay.input_numel) for lay in layers)
+    stars: dict[str, float | None] = {}
+    for end in ENDS:
+        fixed, slope = getattr(at0, end), getattr(at1, end) - getattr(at0, end)
+        stars[end] = (getattr(ann, end) - fixed) / slope if slope > 0 else None
+    central = stars["central"]
+    ends = [value for value in (stars["low"], stars["high"]) if value is not None]
+    verdict = ("no break-even (energy does not grow with density)" if central is None
+               else "always wins (d* >= 1)" if central >= 1 else "never wins (d* <= 0)" if central <= 0
+               else "breaks even")
+    return BreakEven(name, info.name, ctx.dataflow, measured, central, min(ends, default=None),
+                     max(ends, default=None), verdict, snn, ann)
+
+
+def _configs(names: Iterable[str] | None) -> list[tuple[EstimatorInfo, str | None]]:
+    chosen = [get_estimator(name) for name in (names if names is not None else ESTIMATORS)]
+    flows = {True: ("dense", "event"), False: (None,)}
+    return [(info, flow) for info in chosen for flow in flows[info.needs_dataflow]]
+
+
+def breakeven(
+    result: ProfileResult,
+    *,
+    num_steps: int,
+    estimators: Iterable[str] | None = None,
+    table: EnergyTable = TABLES[DEFAULT_TABLE],
+    param_bytes: Mapping[str, int] | None = None,
+    hardware=None,  # noqa: ANN001 - a HardwareProfile for the plain "hardware" estimator
+) -> list[BreakEven]:
+    """Rows per eligible layer and for the whole net (last), per estimator and dataflow (memory: both).
+
+    ``num_steps``: the spiking net's T. An empty list when no layer is eligible.
+    """
+    layers = [layer for layer in result.layers if eligible(layer)]
+    rows: list[BreakEven] = []
+    if not layers:
+        return rows
+    for info, flow in _configs(estimators):
+        ctx = Context(table, num_steps, flow, hardware, param_bytes).derive(result)
+        rows += [_row(layer.name, info, ctx, [layer]) for layer in layers]
+        rows.append(_row(NET, info, ctx, layers))
+    return rows

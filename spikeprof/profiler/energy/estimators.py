@@ -1,0 +1,178 @@
+"""Named energy estimators: pJ as Ranges (central, low, high), per layer and for the whole net.
+
+``estimate(name, result, ...)`` gives an ``Estimate``: totals over the profiled run (every forward);
+``Estimate.per(result.forwards)`` is per decision. Every figure is a ``Range`` by interval arithmetic
+over the constants' ranges (``ranges``); ``ratio(snn, ann)`` is the SNN/ANN ratio as a Range.
+
+=====================  ==================================================  ==============================
+estimator              formula (totals, pJ)                                components
+=====================  ==================================================  ==============================
+paper                  SNN: dense_macs / T x E_AC x T x global density;    compute
+                       ANN: dense_macs / T x E_MAC (the appendix)
+compute                macs x e_mac + acs x e_ac + other adds / mults      mac, ac, other
+memory (dataflow)      compute + traffic bytes x pJ/byte of the memory     compute, weights, activations,
+                       level that holds the datum                          state, spikes
+hardware:<profile>     synaptic ops (ACs + MACs) x synop + neuron updates  synaptic, neuron, routing
+                       (active / inactive) + spikes routed (0 hops)
+simple                 SpikingJelly 2.0 estimate_simple_energy: MAC x 4.6  mac, ac, parameters, state
+                       + AC x 0.9 + 24.96 pJ/byte x (weights per use +
+                       neuron state read and write)
+=====================  ==================================================  ==============================
+
+Sources: each ``EstimatorInfo.sources``; the formulas in :mod:`models`. These estimators are an
+engine library: the reports (``spikeprof profile``) do not use them yet.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+from spikeprof.errors import SpikeprofError
+from spikeprof.profiler.energy import constants, models
+from spikeprof.profiler.energy.hardware import PROFILES, HardwareProfile
+from spikeprof.profiler.energy.models import Context
+from spikeprof.profiler.energy.ranges import Range
+from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES, EnergyTable
+from spikeprof.profiler.result import ProfileResult
+
+LayerModel = Callable[..., tuple[models.Components, models.Counts]]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One estimator's energy of one profiled run, pJ: ``components`` (totals), ``layers`` (per layer)."""
+
+    estimator: str
+    dataflow: str | None
+    components: Mapping[str, Range]
+    layers: Mapping[str, Mapping[str, Range]] = field(default_factory=dict)
+    counts: Mapping[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+
+    @property
+    def total(self) -> Range:
+        """All components together, pJ."""
+        return Range.sum(self.components.values())
+
+    def layer_total(self, name: str) -> Range:
+        return Range.sum(self.layers[name].values())
+
+    def per(self, n: int) -> Estimate:
+        """Every figure divided by ``n`` (e.g. decisions: pJ per decision); counts too."""
+        if n < 1:
+            raise SpikeprofError(f"per(n) needs n >= 1, got {n}")
+        scale = 1 / n
+        return Estimate(
+            self.estimator, self.dataflow, {k: v * scale for k, v in self.components.items()},
+            {name: {k: v * scale for k, v in parts.items()} for name, parts in self.layers.items()},
+            {k: v * scale for k, v in self.counts.items()}, self.notes,
+        )
+
+
+@dataclass(frozen=True)
+class EstimatorInfo:
+    """A registered estimator: its per-layer ``function`` and what it counts, with sources."""
+
+    name: str
+    function: LayerModel
+    includes: str
+    excludes: str
+    sources: str
+    needs_dataflow: bool = False
+
+
+def _hardware(profile: HardwareProfile) -> LayerModel:
+    def layer_model(layer, ctx):  # noqa: ANN001, ANN202 - the LayerModel signature
+        return models.hardware_layer(layer, ctx, profile)
+    return layer_model
+
+
+HW_INCLUDES = ("synaptic ops (ACs, plus MACs charged as synaptic ops: a lower bound where MACs > 0), "
+               "neuron updates (active = spiking neuron-steps, inactive = the rest), spikes routed (0 hops)")
+HW_EXCLUDES = "hops between cores (mapping), off-chip memory, I/O, host; see the profile's own excludes"
+_COMPUTE_EXCLUDES = "memory traffic, addressing, static power"
+
+ESTIMATORS: dict[str, EstimatorInfo] = {
+    "paper": EstimatorInfo(
+        "paper", models.paper_layer,
+        "the seed paper's appendix: FLOPs = dense MACs / T; SNN FLOPs x E_AC x T x global density, "
+        "ANN FLOPs x E_MAC",
+        "everything else: other ops, value-aware counts, memory; one global density", constants.HOROWITZ),
+    "compute": EstimatorInfo(
+        "compute", models.compute_layer,
+        "value-aware MACs x e_mac, ACs x e_ac, other adds / mults x e_add / e_mult (today's layerwise)",
+        _COMPUTE_EXCLUDES, constants.HOROWITZ),
+    "memory": EstimatorInfo(
+        "memory", models.memory_layer,
+        "compute + traffic bytes (weights, activations, state, routed spikes) x pJ/byte of the memory level "
+        "that holds the datum (weights by parameter bytes, activations by footprint per call)",
+        "norm / elementwise traffic, caches and reuse beyond the dataflow's, leakage, moves between levels",
+        f"{constants.HOROWITZ}; {constants.SJ_LEMAIRE}; {constants.QUALIA}", needs_dataflow=True),
+    "simple": EstimatorInfo(
+        "simple", models.simple_layer,
+        "MACs x e_mac + ACs x e_ac + 24.96 pJ/byte x (weights read per use, no reuse, in layers with "
+        "parameters; neuron state read + written per neuron-step)",
+        "bias reads per output (SJ charges them), inputs, outputs, routing, norm / attention traffic",
+        f"{constants.SJ_SIMPLE} (spikingjelly 2.0.0 op_counter/simple_energy.py); {constants.HOROWITZ}"),
+}
+for _name in ("loihi", "truenorth", "spinnaker2"):
+    _profile = PROFILES[_name]
+    ESTIMATORS[f"hardware:{_name}"] = EstimatorInfo(
+        f"hardware:{_name}", _hardware(_profile), HW_INCLUDES, f"{HW_EXCLUDES}; {_profile.excludes}",
+        _profile.source)
+HARDWARE = EstimatorInfo("hardware", models.hardware_layer, HW_INCLUDES, HW_EXCLUDES, "the given profile")
+
+
+def get_estimator(name: str) -> EstimatorInfo:
+    """A registered estimator by name (``hardware`` alone: the profile passed to ``estimate``)."""
+    if name == "hardware":
+        return HARDWARE
+    if name not in ESTIMATORS:
+        raise SpikeprofError(f"unknown estimator {name!r}; valid choices: {', '.join(ESTIMATORS)}, hardware")
+    return ESTIMATORS[name]
+
+
+def estimate(
+    name: str,
+    result: ProfileResult,
+    *,
+    table: EnergyTable = TABLES[DEFAULT_TABLE],
+    num_steps: int = 1,
+    dataflow: str | None = None,
+    hardware: HardwareProfile | None = None,
+    param_bytes: Mapping[str, int] | None = None,
+    context: Context | None = None,
+) -> Estimate:
+    """Estimator ``name`` on ``result``: totals over the run, per layer, pJ as Ranges.
+
+    ``num_steps``: T of the net (``paper``); ``dataflow``: ``dense`` / ``event`` (``memory``: required);
+    ``hardware``: a profile (``hardware``); ``param_bytes``: ``models.parameter_bytes(model)``
+    (``memory``'s weight placement). ``context``: a ready ``Context`` instead of those.
+    """
+    info = get_estimator(name)
+    if info.needs_dataflow and dataflow is None and (context is None or context.dataflow is None):
+        raise SpikeprofError(f"estimator {name} needs a dataflow: dense or event")
+    flow = dataflow if info.needs_dataflow else None
+    ctx = context or Context(table, num_steps, flow, hardware, param_bytes)
+    ctx = ctx.derive(result)
+    layers: dict[str, dict[str, Range]] = {}
+    counts: dict[str, float] = {}
+    for layer in result.layers:
+        parts, layer_counts = info.function(layer, ctx)
+        layers[layer.name] = parts
+        for key, value in layer_counts.items():
+            counts[key] = counts.get(key, 0) + value
+    names = list(next(iter(layers.values()), {}))
+    components = {key: Range.sum(parts[key] for parts in layers.values()) for key in names}
+    notes = []
+    if counts.get("macs_as_synaptic_ops"):
+        macs = counts["macs_as_synaptic_ops"]
+        notes.append(f"lower bound: {macs:.0f} MACs charged as one synaptic op each")
+    return Estimate(info.name, ctx.dataflow if info.needs_dataflow else None, components, layers, counts,
+                    tuple(notes))
+
+
+def ratio(snn: Estimate, ann: Estimate) -> Range:
+    """SNN / ANN energy: low = snn.low / ann.high, central = centrals' ratio, high = snn.high / ann.low."""
+    return snn.total.ratio(ann.total)
