@@ -1,8 +1,8 @@
 """What ``spikeprof energy-models`` lists: every table, memory level, constant and hardware profile.
 
-Plain data (titles, column names, rows of strings, notes), so the CLI only renders it. Only what
-exists is listed: the two compute-only estimates and the constants; nothing here is an estimator
-that uses memory traffic or a hardware profile yet.
+Plain data (titles, column names, rows of strings, notes), so the CLI only renders it. The named
+estimators (``estimators.ESTIMATORS``) are listed from their registry; the reports still use only
+the compute-only ``layerwise`` and ``paper`` figures.
 """
 
 from __future__ import annotations
@@ -11,14 +11,16 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from spikeprof.profiler.energy import constants
+from spikeprof.profiler.energy.estimators import ESTIMATORS as REGISTRY
 from spikeprof.profiler.energy.hardware import PROFILES, HardwareProfile
 from spikeprof.profiler.energy.memory import LEVELS
 from spikeprof.profiler.energy.ranges import Range
 from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES
 
 ESTIMATORS = (
-    "estimators in use: layerwise and paper, compute only (Horowitz tables), by `spikeprof profile`",
-    "the memory levels, other constants and hardware profiles are constants only: no report uses them yet",
+    "estimators in use by `spikeprof profile`: layerwise and paper, compute only (Horowitz tables)",
+    "the named estimators above (memory, hardware, simple, ...) are an engine library "
+    "(spikeprof.profiler.energy.estimators, breakeven): no report uses them yet",
 )
 
 
@@ -91,10 +93,19 @@ def profile_section(profile: HardwareProfile, title: str = "Hardware profile") -
     return Section(f"{title} {profile.name}, pJ per event", columns, rows, notes)
 
 
+def estimators_section() -> Section:
+    rows = [(info.name, info.includes, info.excludes) for info in REGISTRY.values()]
+    notes = [f"{info.name}: source: {info.sources}" for info in REGISTRY.values()]
+    notes.append("memory: per dataflow (dense | event); hardware: also any user profile; all in pJ as ranges")
+    columns = ("estimator", "includes", "excludes")
+    return Section("Named estimators (engine library, pJ)", columns, rows, notes)
+
+
 def catalog(user_profiles: Iterable[HardwareProfile] = ()) -> list[Section]:
     """Every section, built-ins first, then ``user_profiles``, then the estimators line."""
     sections = [tables_section(), memory_section(), constants_section()]
     sections += [profile_section(profile) for profile in PROFILES.values()]
     sections += [profile_section(profile, "User profile") for profile in user_profiles]
+    sections.append(estimators_section())
     sections.append(Section("Estimators", (), [], list(ESTIMATORS)))
     return sections
