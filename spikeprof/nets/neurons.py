@@ -65,8 +65,6 @@ def atan_surrogate_grad(shifted_mem: torch.Tensor, alpha: float = ATAN_ALPHA) ->
     return (alpha / 2) / (1 + (math.pi / 2 * alpha * shifted_mem) ** 2)
 
 
-_atan_backward = atan_backward  # one buffer, three passes (the maps are large); shared with the kernels
-
 _NO_STATE: dict[torch.device, torch.Tensor] = {}
 
 
@@ -95,7 +93,7 @@ class BinaryAtanSpike(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad_spk: torch.Tensor):  # type: ignore[override]
         (mem,) = ctx.saved_tensors
-        return _atan_backward(grad_spk, mem, ctx.threshold, ctx.alpha), None, None
+        return atan_backward(grad_spk, mem, ctx.threshold, ctx.alpha), None, None
 
 
 class TernaryAtanSpike(torch.autograd.Function):

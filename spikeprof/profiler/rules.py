@@ -207,8 +207,10 @@ class Product:
             bias_bytes = 0
             if biased:
                 a, b = args[1], args[2]
-                bias = args[0]  # its bytes count as weights (the bias of nn.Linear's addmm)
-                if isinstance(bias, torch.Tensor):
+                bias = args[0]
+                # A parameter (nn.Linear's bias) is read as weights; an activation added here (a
+                # residual, a mask) is elementwise input, outside traffic like other elementwise ops.
+                if isinstance(bias, torch.Tensor) and classifier.param_spike(bias) is not None:
                     bias_bytes = bias.numel() * bias.element_size()
                 counters.add_other(layer, ELEMENTWISE, out.numel(), 0)
                 if kwargs.get("alpha", 1) != 1 or kwargs.get("beta", 1) not in (0, 1):

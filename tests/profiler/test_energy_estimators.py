@@ -8,7 +8,7 @@ from torch import nn
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import profile
-from spikeprof.profiler.energy import TABLES, layerwise_energy, paper_energy
+from spikeprof.profiler.energy import TABLES, layerwise_energy
 from spikeprof.profiler.energy.breakeven import ann_energy, breakeven, snn_energy
 from spikeprof.profiler.energy.estimators import ESTIMATORS, estimate, get_estimator, ratio
 from spikeprof.profiler.energy.hardware import PROFILES, HardwareProfile
@@ -21,6 +21,7 @@ K, N, T = 4, 3, 2  # in features, out features, time steps (rows of the input)
 
 def _spike_linear():
     lin = nn.Linear(K, N, bias=False)
+    lin.steps_per_call = T  # its two rows are T = 2 time steps of one input (time-batched)
     x = torch.tensor([[1.0, 0.0, 1.0, 0.0], [0.0, 0.0, 1.0, 0.0]])  # T = 2 steps of one input, nnz = 3
     with torch.no_grad(), profile(lin) as prof:
         lin(x)
@@ -33,10 +34,9 @@ def test_compute_and_paper_match_todays_formulas():
     e = layerwise_energy(layer.macs, layer.acs, layer.other_adds, layer.other_mults, FP32)
     assert estimate("compute", res).total.central == pytest.approx(e.total_pj)
     assert estimate("compute", res).components["ac"] == Range.exact(3 * N * 0.9)
-    # no neurons here: the paper formula's ANN branch, dense MACs / T x E_MAC
+    # no neurons here: the paper formula's ANN branch, all dense MACs x E_MAC (an ANN has no T)
     paper = estimate("paper", res, num_steps=T).total
-    assert paper.is_exact and paper.central == pytest.approx(paper_energy(K * N * T / T, FP32, spiking=False))
-    assert paper.central == pytest.approx(K * N * 4.6)
+    assert paper.is_exact and paper.central == pytest.approx(K * N * T * 4.6)
 
 
 def test_unknown_estimator_is_one_line_with_choices():
@@ -71,7 +71,8 @@ def test_memory_charges_bytes_at_the_placed_level():
     res = _spike_linear()
     est = estimate("memory", res, dataflow="event")
     ev = res.layer("(root)").traffic["event"]
-    # 48 parameter bytes and 40 activation bytes per call: both in the 8 KiB SRAM, 10 pJ per 8 bytes
+    # 48 parameter bytes and 56 activation bytes (32 in, 24 out) per call: both in the 8 KiB SRAM,
+    # 10 pJ per 8 bytes
     assert est.components["weights"].central == pytest.approx(ev.weights * 10 / 8)
     assert est.components["state"].central == pytest.approx(ev.state * 10 / 8)
     assert est.components["weights"].high == pytest.approx(ev.weights * 13.9143 / 8, rel=1e-4)
@@ -118,3 +119,12 @@ def test_hardware_flags_macs_as_a_lower_bound():
     est = estimate("hardware:loihi", prof.result())
     assert est.counts["macs_as_synaptic_ops"] == K * N and "lower bound" in est.notes[0]
     assert set(PROFILES) >= {"loihi", "truenorth", "spinnaker2"}
+
+
+def test_parameter_bytes_are_each_modules_own_parameters():
+    from spikeprof.profiler.energy.models import parameter_bytes
+
+    net = nn.Sequential(nn.Linear(K, N), nn.ReLU(), nn.Linear(N, 2, bias=False))
+    sizes = parameter_bytes(net)
+    assert sizes["0"] == (K * N + N) * 4 and sizes["2"] == N * 2 * 4
+    assert sizes.get("(root)", 0) == 0 and "1" not in {k for k, v in sizes.items() if v}

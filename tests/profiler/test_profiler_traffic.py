@@ -200,3 +200,19 @@ def test_shipped_spiking_nets_declare_T_on_every_synaptic_layer_and_profile(vari
     assert result.layer("bev_conv.convs.0").traffic["event"].fallback_ops == 0
     assert set(result.traffic_per_step("event")) == set(range(T))
     assert result.traffic("event").state > 0 and result.traffic("dense").weights > 0
+
+
+def test_an_activation_added_by_addmm_is_not_read_as_weights():
+    class ResidualProduct(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.weight = nn.Parameter(torch.ones(4, 3))
+            self.bias = nn.Parameter(torch.ones(3))
+
+        def forward(self, x, residual):
+            return torch.addmm(residual, x, self.weight) + torch.addmm(self.bias, x, self.weight)
+
+    x, residual = torch.rand(2, 4), torch.rand(2, 3)
+    dense = _run(ResidualProduct(), x, residual).layer("(root)").traffic["dense"]
+    # Two products of one 4 x 3 weight; only the parameter bias (3 floats) adds weight bytes.
+    assert dense.weights == (2 * 12 + 3) * F32

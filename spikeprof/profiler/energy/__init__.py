@@ -1,4 +1,4 @@
-"""Energy estimates from operation counts: compute only, in picojoules (pJ).
+"""Energy estimates from operation counts and memory traffic, in picojoules (pJ).
 
 Tables (Horowitz, ISSCC 2014, 45 nm, 0.9 V; pJ per operation):
 
@@ -16,11 +16,12 @@ An accumulate (AC, one spike-driven add) costs ``e_ac`` = the add energy. Other 
 op: ``e_add`` per addition, ``e_mult`` per multiplication. A user table gives ``e_mac`` and
 ``e_ac`` (and optionally ``e_add``, ``e_mult``; by default ``e_add = e_ac`` and
 ``e_mult = e_mac - e_ac``, as MAC = mult + add holds in every Horowitz row), on the command
-line or as a JSON file ``{"e_mac": 4.6, "e_ac": 0.9}``. Memory traffic is not modelled, and
-compute-only figures flatter spiking nets: counting memory too, SNNs beat equivalent quantised
+line or as a JSON file ``{"e_mac": 4.6, "e_ac": 0.9}``. These two estimates leave memory traffic
+out (the ``memory`` and ``hardware`` estimators below add it), and compute-only figures flatter
+spiking nets: counting memory too, SNNs beat equivalent quantised
 ANNs only below roughly 6 % spike rate at T = 5 (Yan et al. 2024, arXiv 2409.08290).
 
-Two estimates, side by side:
+Two compute-only estimates, side by side (the ones the reports use today):
 
 * ``layerwise``: ``macs x e_mac + acs x e_ac + other_adds x e_add + other_mults x e_mult``,
   from the profiler's value-aware counts; every term included.
@@ -44,10 +45,13 @@ The package (every figure in pJ; every constant with its source in its docstring
 * ``memory``: the memory hierarchy (SRAM 8 KiB / 32 KiB / 1 MiB, DRAM), ``place``, ``access_energy``.
 * ``hardware``: per-event hardware profiles (Loihi, TrueNorth, SpiNNaker 1 and 2), user profiles
   (JSON), ``profile_energy``.
+* ``models`` / ``estimators``: the named estimators (``paper``, ``compute``, ``memory`` per dataflow,
+  ``hardware:<profile>``, ``simple``) per layer and net, as Ranges; ``ratio``.
+* ``breakeven``: the input spike density at which a spiking layer's energy equals its ANN's.
 * ``catalog``: what ``spikeprof energy-models`` lists.
 
-The constants, memory levels and hardware profiles are not yet used by any report: the reports
-use ``layerwise`` and ``paper`` only.
+The constants, memory levels, hardware profiles and named estimators are not yet used by any
+report: the reports use ``layerwise`` and ``paper`` only.
 """
 
 from spikeprof.profiler.energy.compute import Energy, layerwise_energy, paper_energy, per_episode

@@ -10,12 +10,15 @@ spike_routed; ``memory`` under ``event``: events x address bytes at the layer's 
 So ``E_snn(d) = fixed + slope x d``, evaluated at d = 0 and d = 1. ``paper`` reads ``d`` as its
 density: ``E_snn(d) = dense_macs x E_AC x d``.
 
-The ANN counterpart is the same layer run densely for one time step per decision: MACs =
-dense_macs / T, no ACs, the dense dataflow's traffic / T (weights read once per step), other ops / T,
-its memory placed as the spiking layer's. Break-even ``d* = (E_ann - fixed) / slope``: below d*
-the spiking layer costs less. ``d* >= 1``: the spiking layer always wins; ``d* <= 0``: it never
-does; slope 0: no break-even (None). Low / high: d* with every constant at its low (resp. high)
-end in both nets, the smaller and the larger of the two (a sensitivity, not an interval bound).
+The ANN counterpart is the same layer run densely for one time step per decision: MACs = dense_macs
+/ T, no ACs, the dense dataflow's traffic / T (weights read once per step), other ops / T, its
+memory placed as the spiking layer's. This takes the layer's time steps from the profile: a time-
+batched layer must declare ``steps_per_call = T`` (spikeprof's nets do), or its dense weight reads,
+and with them the ANN's, are counted once per call instead of once per step. Break-even ``d* =
+(E_ann - fixed) / slope``: below d* the spiking layer costs less. ``d* >= 1``: the spiking layer
+always wins; ``d* <= 0``: it never does; slope 0: no break-even (None). Low / high: d* with every
+constant at its low (resp. high) end in both nets, the smaller and the larger of the two (a
+sensitivity, not an interval bound).
 Whole net (``layer = "(net)"``): all such layers together at one common input density.
 """
 

@@ -60,7 +60,8 @@ def memory_section() -> Section:
         rows.append((level.name, capacity, *fmt_span(level.word_energy), fmt(level.byte_energy.central)))
     notes = [f"{level.name}: {level.note}" for level in LEVELS]
     notes += [f"source: {source}" for source in dict.fromkeys(level.source for level in LEVELS)]
-    notes.append("placement: each datum in the smallest level that holds it; words = ceil(bytes / 8)")
+    notes.append("placement: each datum in the smallest level that holds it; "
+                 "charged per byte = word energy / 8")
     return Section("Memory levels, pJ per 64-bit access",
                    ("level", "capacity (bytes)", "central", "low - high", "pJ per byte"), rows, notes)
 

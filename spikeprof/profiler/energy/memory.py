@@ -15,8 +15,9 @@ SRAM central values: SpikingJelly's port of Lemaire et al. (Horowitz 2014's ~10 
 low / high: the hull of those and qualia's formula ``1.09e-5 x bits + 13.2`` for the same array.
 DRAM: Horowitz's 1.3-2.6 nJ, central = the midpoint (a choice).
 
-A datum is placed in the smallest level that holds all of it (``place``); an access of ``n`` bytes
-costs ``ceil(n / 8)`` 64-bit word accesses at that level (``access_energy``). Not modelled: caches
+A datum is placed in the smallest level that holds all of it (``place``). The estimators charge
+traffic per byte (``byte_energy`` = the 64-bit word's energy / 8: streams of whole words);
+``access_energy`` prices one access of ``n`` bytes as ``ceil(n / 8)`` words. Not modelled: caches
 and reuse (each access is charged), bank conflicts, leakage, the energy of moving data between
 levels, and whether a real chip has these levels at all.
 """

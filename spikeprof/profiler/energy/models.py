@@ -21,6 +21,8 @@ from spikeprof.profiler.energy.memory import LEVELS, MemoryLevel, place
 from spikeprof.profiler.energy.ranges import Range
 from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES, EnergyTable
 from spikeprof.profiler.result import DATAFLOWS, LayerProfile, ProfileResult, Traffic
+from spikeprof.profiler.scopes import ROOT_NAME
+from spikeprof.profiler.traffic import ADDRESS_BYTES
 
 Components = dict[str, Range]
 Counts = dict[str, float]
@@ -35,7 +37,7 @@ def parameter_bytes(model: object) -> dict[str, int]:
     sizes = {}
     for name, module in model.named_modules():  # type: ignore[attr-defined]
         own = sum(p.numel() * p.element_size() for p in module.parameters(recurse=False))
-        sizes[name or "(root)"] = int(own)
+        sizes[name or ROOT_NAME] = int(own)
     return sizes
 
 
@@ -57,7 +59,7 @@ class Context:
     dataflow: str | None = None
     hardware: HardwareProfile | None = None
     param_bytes: Mapping[str, int] | None = None
-    address_bytes: int = 4
+    address_bytes: int = ADDRESS_BYTES
     levels: tuple[MemoryLevel, ...] = LEVELS
     spiking: bool = False
     density: float = 0.0
@@ -88,9 +90,10 @@ def paper_layer(layer: LayerProfile, ctx: Context) -> tuple[Components, Counts]:
     """The appendix formula on this layer's share: ``paper_energy(dense_macs / T, ...)`` (see ``compute``).
 
     SNN: ``dense_macs / T x e_ac x T x density`` (density = the net's global spike density);
-    ANN: ``dense_macs / T x e_mac``. Summed over layers this is the net's figure.
+    ANN: ``dense_macs x e_mac`` (an ANN runs one step; ``T`` does not apply). Summed over layers
+    this is the net's figure.
     """
-    flops = layer.dense_macs / ctx.num_steps
+    flops = layer.dense_macs / ctx.num_steps if ctx.spiking else layer.dense_macs
     pj = paper_energy(flops, ctx.table, spiking=ctx.spiking, num_steps=ctx.num_steps, density=ctx.density)
     return {"compute": Range.exact(pj)}, {"flops": flops}
 
