@@ -70,7 +70,7 @@ from spikeprof.profiler.result import LayerProfile, ProfileResult, StepProfile, 
 from spikeprof.profiler.scopes import CallLog, ModuleTable, ScopeStack, ScopeTracker
 from spikeprof.profiler.spikes import RESET_ADDS_PER_SPIKE, NeuronRecorder, find_neurons
 from spikeprof.profiler.synaptic import OperandClassifier
-from spikeprof.profiler.traffic import ADDRESS_BYTES, layer_traffic, step_traffic
+from spikeprof.profiler.traffic import ADDRESS_BYTES, layer_synapses, layer_traffic, step_traffic
 
 __all__ = [
     "ADDRESS_BYTES",
@@ -238,6 +238,7 @@ class Profiler:
                     spikes_neg=neg,
                     steps=steps,
                     traffic=layer_traffic(totals, neuron_bytes.get(index, 0), pos + neg, address),
+                    synapses=layer_synapses(totals),
                 )
             )
         unclassified = (

@@ -43,12 +43,13 @@ class ConvKey(NamedTuple):
 
 
 class OpBytes(NamedTuple):
-    """Host integers of one synaptic op for its memory traffic (``traffic``), in bytes.
+    """Host integers of one synaptic op for its memory traffic (``traffic``), in bytes, and the
+    element counts of its ``result.OpGroup`` (``traffic.event_terms``).
 
     ``a_act`` / ``b_act``: 1 when that operand is an activation (not a parameter), else 0.
     """
 
-    params: int  # bytes of the parameter operands (weights), bias excluded, one read
+    params: int  # bytes of the parameter operands (weights), bias excluded, one read (x steps per call)
     inputs: int  # bytes of the activation operands, one read
     outputs: int  # bytes of the output, one write
     a_item: int  # itemsize of operand A (bytes per element)
@@ -56,6 +57,12 @@ class OpBytes(NamedTuple):
     out_item: int
     a_act: int
     b_act: int
+    params_once: int  # ``params`` before the steps-per-call factor
+    in_elems: int  # elements of the activation operands
+    out_elems: int  # output elements
+    dense: int  # dense MACs
+    taps: int  # convolutions: C_out / groups x prod(kernel) (Lemaire's fan-out per event); 0 otherwise
+    tap_acs: int  # convolutions: C_out / groups x prod(ceil(kernel / stride)); 0 otherwise
 
 
 class SynapticRecord(NamedTuple):

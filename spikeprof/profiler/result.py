@@ -76,6 +76,51 @@ def _no_traffic() -> dict[str, Traffic]:
 
 
 @dataclass(frozen=True)
+class OpGroup:
+    """Element counts of one group of a layer's synaptic ops, totals over its calls (see ``Synapses``).
+
+    ``events`` are the non-zeros of the ops' activation operands (+1 and -1 alike); ``acs`` the
+    accumulates of the exact fan-outs (or coincidences); ``taps`` and the two ``lemaire_*``
+    columns describe Lemaire et al.'s fan-out approximation (convolutions: per input event
+    C_out / groups x prod(k) weights and membranes, C_out / groups x prod(ceil(k / s))
+    accumulates, whatever the stride, padding and edges; other products: the exact fan-out).
+    """
+
+    ops: int = 0  # synaptic ops
+    steps: int = 0  # time steps the ops ran (steps_per_call of each op that reads parameters; else 1)
+    events: int = 0  # non-zeros of the activation operands (input events)
+    acs: int = 0  # accumulates, exact (events x exact fan-out, or coincidences)
+    macs: int = 0  # dense multiply-accumulates of the ops (dense_macs)
+    inputs: int = 0  # activation operand elements
+    outputs: int = 0  # output elements
+    param_bytes: int = 0  # parameter operand bytes, bias excluded, read once per time step (dense rule)
+    conv_events: int = 0  # ``events`` of the convolutions among the ops
+    conv_inputs: int = 0  # ``inputs`` of the convolutions
+    conv_macs: int = 0  # ``macs`` of the convolutions
+    taps: int = 0  # sum over convolution ops of C_out / groups x prod(kernel)
+    lemaire_weight_uses: int = 0  # convolutions: events x C_out / groups x prod(k); else ``acs``
+    lemaire_acs: int = 0  # convolutions: events x C_out / groups x prod(ceil(k / s)); else ``acs``
+
+    def __add__(self, other: OpGroup) -> OpGroup:
+        return OpGroup(*(getattr(self, f.name) + getattr(other, f.name) for f in fields(self)))
+
+
+@dataclass(frozen=True)
+class Synapses:
+    """A layer's synaptic ops in four groups, by the event dataflow's rule (``traffic``) and operands.
+
+    ``event_*``: an activation operand is a spike tensor (binary or ternary); ``dense_*``: none is
+    (real-valued inputs, the dense rule). ``*_weights``: an operand is a parameter (Linear, Conv,
+    functional projections); ``*_products``: both operands are activations (attention Q K^T, A V).
+    """
+
+    event_weights: OpGroup = field(default_factory=OpGroup)
+    event_products: OpGroup = field(default_factory=OpGroup)
+    dense_weights: OpGroup = field(default_factory=OpGroup)
+    dense_products: OpGroup = field(default_factory=OpGroup)
+
+
+@dataclass(frozen=True)
 class StepProfile(_SpikeRates):
     """Spike counts of one neuron layer at time step ``t``, summed over sequences and batch."""
 
@@ -114,6 +159,7 @@ class LayerProfile(_SpikeRates):
     spikes_neg: int = 0
     steps: tuple[StepProfile, ...] = field(default=())
     traffic: Mapping[str, Traffic] = field(default_factory=_no_traffic, hash=False)  # {dataflow: bytes}
+    synapses: Synapses = field(default_factory=Synapses)  # element counts by op group (energy models)
 
     @property
     def other_ops(self) -> int:

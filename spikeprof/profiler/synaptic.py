@@ -141,10 +141,12 @@ def matmul_record(
     a_bytes = batch * m * k * a_item
     b_bytes = b.numel() * b_item
     b_act = rb == INPUT
+    params = (0 if a_act else a_bytes) + (0 if b_act else b_bytes)
+    dense = batch * m * k * n
     traffic = _op_bytes(
         OpBytes,
         (
-            (0 if a_act else a_bytes) + (0 if b_act else b_bytes),
+            params,
             (a_bytes if a_act else 0) + (b_bytes if b_act else 0),
             batch * m * n * b_item,
             a_item,
@@ -152,9 +154,15 @@ def matmul_record(
             b_item,
             int(a_act),
             int(b_act),
+            params,
+            (batch * m * k if a_act else 0) + (b.numel() if b_act else 0),
+            batch * m * n,
+            dense,
+            0,
+            0,
         ),
     )
-    return SynapticRecord(key, batch * m * k * n, n, m, in_numel, pa, pb, traffic)
+    return SynapticRecord(key, dense, n, m, in_numel, pa, pb, traffic)
 
 
 def _pending_dtype(p):
@@ -270,20 +278,40 @@ def conv_record(
     x_bytes, w_bytes = x.numel() * x_item, w.numel() * w_item
     x_act, w_act = rx == INPUT, rw == INPUT
     out_channels = w.shape[1] * groups if transposed else w.shape[0]
+    params = (0 if x_act else x_bytes) + (0 if w_act else w_bytes)
+    out_elems = x.shape[0] * out_channels * prod(out_spatial)
+    taps, tap_acs = _lemaire_taps(tuple(w.shape[2:]), stride, transposed, out_channels_per_group)
     traffic = _op_bytes(
         OpBytes,
         (
-            (0 if x_act else x_bytes) + (0 if w_act else w_bytes),
+            params,
             (x_bytes if x_act else 0) + (w_bytes if w_act else 0),
-            x.shape[0] * out_channels * prod(out_spatial) * x_item,
+            out_elems * x_item,
             x_item,
             w_item,
             x_item,
             int(x_act),
             int(w_act),
+            params,
+            (x.numel() if x_act else 0) + (w.numel() if w_act else 0),
+            out_elems,
+            dense,
+            taps,
+            tap_acs,
         ),
     )
     return SynapticRecord(key, dense, out_channels_per_group, uses_per_weight, in_numel, ax, aw, traffic)
+
+
+@lru_cache(maxsize=256)
+def _lemaire_taps(kernel: tuple[int, ...], stride: tuple[int, ...], transposed: bool, per_group: int):
+    """Lemaire et al.'s fan-out of one input event of a convolution, from its geometry alone:
+    (weights read and membranes touched, C_out/groups x prod(k); accumulates, C_out/groups x
+    prod(ceil(k / s)), or prod(k) for a transposed one), whatever the padding and the edges."""
+    taps = per_group * prod(kernel)
+    if transposed:
+        return taps, taps
+    return taps, per_group * prod(-(-k // s) for k, s in zip(kernel, stride, strict=True))
 
 
 def _mask_coincidences(
