@@ -24,6 +24,13 @@ def register(app: typer.Typer) -> None:
 
 
 _TABLE_HELP = "Energy table: fp32 | fp16 | int32 | int8 | FILE.json (default: fp32)"
+#: The default of --energy-model, as ``reporting.energy_models.DEFAULT_SPECS`` has it (a test checks).
+DEFAULT_ENERGY_MODELS = "paper,compute,memory:event,hardware:loihi"
+_ENERGY_HELP = (
+    "Energy estimators NAME[,NAME] (repeatable), as `spikeprof energy-models` lists them: e.g. paper, "
+    "compute, memory:event, memory:dense, hardware:loihi, simple, or hardware:FILE.json for a user "
+    f"profile (default: {DEFAULT_ENERGY_MODELS})"
+)
 
 
 def _check_device(device: str) -> None:
@@ -94,13 +101,16 @@ def profile(
     energy_table: str | None = typer.Option(None, "--energy-table", help=_TABLE_HELP),
     e_mac: float | None = typer.Option(None, "--e-mac", help="User table: pJ per MAC (with --e-ac)."),
     e_ac: float | None = typer.Option(None, "--e-ac", help="User table: pJ per accumulate (with --e-mac)."),
+    energy_model: list[str] = typer.Option([], "--energy-model", help=_ENERGY_HELP),
     formats: list[str] = typer.Option([], "--format", help="Extra outputs: json | md (repeatable)."),
     device: str = typer.Option("cpu", help="cpu | cuda"),
 ) -> None:
-    """Profile checkpoints over greedy rollouts: layers.csv, timesteps.csv, summary.csv/json and PNGs."""
+    """Profile checkpoints over greedy rollouts: layers.csv, timesteps.csv, summary.csv/json, energy.csv,
+    breakeven.csv and PNGs."""
     with user_errors():
         from spikeprof.errors import check_choice, check_positive, check_seed
         from spikeprof.profiler.energy import resolve_table
+        from spikeprof.reporting.energy_models import parse_specs
         from spikeprof.reporting.report import FORMATS, write_report
 
         check_positive("episodes", episodes)
@@ -109,6 +119,7 @@ def profile(
             check_choice("format", fmt, FORMATS)
         _check_device(device)
         table = resolve_table(energy_table, e_mac, e_ac)
+        models = parse_specs(energy_model)
         if out is None:
             extra = f"-and-{len(checkpoints) - 1}-more" if len(checkpoints) > 1 else ""
             out = Path("reports") / f"{checkpoints[0].stem}{extra}"
@@ -123,22 +134,31 @@ def profile(
             "env": env,
             "checkpoints": [str(p) for p in checkpoints],
         }
-        written = write_report(out, runs, table, formats=formats, run_info=run_info)
+        written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=models)
         _print_summary(out / "summary.json")
         typer.echo(f"wrote {len(written)} files to {out}")
 
 
 def _print_summary(summary_json: Path) -> None:
-    """One row per model: behaviour, sparsity and energy per decision, as written to summary.json."""
+    """One row per model: behaviour, sparsity, and per selected estimator the energy per decision and the
+    ratio to the reference ANN with their ranges, as written to summary.json."""
     import json
 
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
+    from spikeprof.profiler.energy.ranges import Range
+    from spikeprof.reporting.energy_tables import times, uj
+
     summary = json.loads(summary_json.read_text())
-    table = Table(title=f"per decision, energy table {summary['energy_table']['name']} (compute only)")
+    specs = [doc["spec"] for doc in summary["energy_models"]]
+    ann = summary["reference_ann"]
+    vs = f", ratio to {ann} [low, high]" if ann else ""
+    compute = summary["energy_table"]["name"]
+    table = Table(title=escape(f"per decision; energy uJ [low, high]{vs}; {compute} compute table"))
     for column in ("model", "variant", "return", "crash/ep", "density % mean/max", "MACs (M)", "ACs (M)",
-                   "energy uJ", "paper uJ", "vs ANN", "unclassified"):
+                   *specs, "unclassified"):
         table.add_column(column, justify="left" if column in ("model", "variant") else "right")
     for row in summary["models"]:
         density = (
@@ -146,15 +166,20 @@ def _print_summary(summary_json: Path) -> None:
             if row["density_mean"] is not None
             else "-"
         )
-        vs_ann = f"{row['energy_vs_ann']:.2f}x" if row["energy_vs_ann"] is not None else "-"
+        cells = []
+        for spec in specs:
+            energy = Range(row[f"energy_pj_low[{spec}]"], row[f"energy_pj[{spec}]"],
+                           row[f"energy_pj_high[{spec}]"])
+            ratio = None if row[f"vs_ann[{spec}]"] is None else Range(
+                row[f"vs_ann_low[{spec}]"], row[f"vs_ann[{spec}]"], row[f"vs_ann_high[{spec}]"])
+            cells.append(escape(f"{uj(energy)}\n{times(ratio)}" if ann else uj(energy)))
         table.add_row(
             row["model"], row["variant"], f"{row['return_mean']:.2f}", f"{row['crash_rate']:.2f}", density,
-            f"{row['macs'] / 1e6:.3f}", f"{row['acs'] / 1e6:.3f}", f"{row['energy_pj'] / 1e6:.3f}",
-            f"{row['energy_pj_paper'] / 1e6:.3f}", vs_ann, str(row["unclassified_ops"]),
+            f"{row['macs'] / 1e6:.3f}", f"{row['acs'] / 1e6:.3f}", *cells, str(row["unclassified_ops"]),
         )
     console = Console()
     if not console.is_terminal:  # rich would wrap a pipe or log at 80 columns
-        console = Console(width=160)
+        console = Console(width=110 + 24 * len(specs))
     console.print(table)
 
 
@@ -171,6 +196,9 @@ def check(
     energy_table: str | None = typer.Option(
         None, "--energy-table", help="With --write-baseline: " + _TABLE_HELP
     ),
+    energy_model: list[str] = typer.Option(
+        [], "--energy-model", help="With --write-baseline: the estimators it records. " + _ENERGY_HELP
+    ),
     device: str = typer.Option("cpu", help="cpu | cuda"),
 ) -> None:
     """CI gate: re-profile with the baseline's seed and episodes; exit 1 if a density or energy moved."""
@@ -180,6 +208,7 @@ def check(
         from spikeprof.errors import check_positive, check_seed
         from spikeprof.profiler.energy import resolve_table
         from spikeprof.reporting import baseline as gate
+        from spikeprof.reporting.energy_models import parse_specs
 
         if not (math.isfinite(rtol) and rtol >= 0):
             raise SpikeprofError(f"rtol must be a finite number >= 0, got {rtol}")
@@ -194,9 +223,13 @@ def check(
                     f"output folder does not exist: {baseline.expanduser().resolve().parent}"
                 )
             table = resolve_table(energy_table)
+            models = parse_specs(energy_model)
             runs = _run_gate_profiles(checkpoints, env, episodes, seed, device)
-            gate.write_baseline(baseline, runs, table, seed=seed, episodes=episodes, env=env)
-            typer.echo(f"wrote baseline {baseline}: {len(runs)} models, seed {seed}, {episodes} episodes")
+            gate.write_baseline(baseline, runs, table, seed=seed, episodes=episodes, env=env,
+                                energy_models=models)
+            specs = ", ".join(model.spec for model in models)
+            typer.echo(f"wrote baseline {baseline}: {len(runs)} models, seed {seed}, {episodes} episodes, "
+                       f"energy models {specs}")
             return
         given = [
             flag
@@ -205,6 +238,7 @@ def check(
                 ("--seed", seed),
                 ("--env", env),
                 ("--energy-table", energy_table),
+                ("--energy-model", energy_model or None),
             )
             if value is not None
         ]
@@ -219,7 +253,10 @@ def check(
             typer.echo(gate.format_changes(changes, rtol))
             raise typer.Exit(EXIT_MOVED)
         watched = sum(len(base.models[run.name]["layers"]) for run in runs)
-        typer.echo(f"OK: {len(runs)} models, {watched} layers within rtol {rtol:g} of {baseline}")
+        specs = ", ".join(model.spec for model in base.energy_models)
+        energies = (f", energy models {specs}" if specs else " (this baseline records no energy "
+                    "estimators: refresh it with --write-baseline to gate them)")
+        typer.echo(f"OK: {len(runs)} models, {watched} layers within rtol {rtol:g} of {baseline}{energies}")
 
 
 def _run_gate_profiles(checkpoints, env, episodes, seed, device):

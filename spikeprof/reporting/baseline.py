@@ -1,16 +1,20 @@
 """The sparsity/energy gate: a baseline file and the comparison ``spikeprof check`` makes against it.
 
 A baseline (JSON, written atomically) records how it was profiled (seed, episodes, scenario
-override, energy table) and, per model, the values the gate watches:
+override, energy table, the energy estimators' specs) and, per model, the values the gate watches:
 
 * global: the ``summary.csv`` columns marked ``gated`` in ``spikeprof.reporting.columns``
-  (``density_mean``, ``density_max``, ``energy_pj`` (layerwise), ``energy_pj_paper``);
+  (``density_mean``, ``density_max``, ``energy_pj`` (layerwise), ``energy_pj_paper``) and, per
+  recorded estimator, its central energy ``energy_pj[SPEC]`` (``columns.estimator_columns``);
 * per layer: the gated ``layers.csv`` columns (``density`` of spiking layers, ``energy_pj`` of
   every layer); a value that does not apply (an empty cell) is not recorded;
 * the unclassified ops (op names) the profiler reported.
 
 All per decision, energies in pJ (see ``spikeprof.reporting.columns``). A value passes when
 ``|now - baseline| <= rtol * |baseline|`` (so a baseline of 0 must stay exactly 0).
+
+Format 2 added ``energy_models``; a format-1 baseline (none recorded) is still read and gates the
+format-1 values only (``Baseline.energy_models`` is empty; ``check`` says how to refresh it).
 """
 
 from __future__ import annotations
@@ -26,11 +30,13 @@ from spikeprof.errors import SpikeprofError
 from spikeprof.files import atomic_write_text, json_text
 from spikeprof.profiler import energy
 from spikeprof.reporting import columns
+from spikeprof.reporting.energy_models import EnergyModel, energy_report, parse_specs
+from spikeprof.reporting.energy_tables import summary_energy
 from spikeprof.reporting.rollouts import RolloutProfile
 from spikeprof.reporting.tables import layer_rows, summary_rows
 
 FORMAT = "spikeprof-baseline"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: energy_models
 #: The watched values, from the column registry (their order is the order written in the file).
 GLOBAL_METRICS = columns.SUMMARY_GATED
 LAYER_METRICS = columns.LAYER_GATED
@@ -46,6 +52,7 @@ class Baseline:
     env: str | None
     table: energy.EnergyTable
     models: dict[str, dict[str, Any]]
+    energy_models: tuple[EnergyModel, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -65,15 +72,19 @@ class Change:
         return (self.now - self.baseline) / abs(self.baseline)
 
 
-def _watched(runs: Sequence[RolloutProfile], table: energy.EnergyTable) -> dict[str, dict[str, Any]]:
-    summary = {row["model"]: row for row in summary_rows(runs, table)}
+def _watched(runs: Sequence[RolloutProfile], table: energy.EnergyTable,
+             energy_models: Sequence[EnergyModel] = ()) -> dict[str, dict[str, Any]]:
+    extra = summary_energy(energy_report(runs, energy_models, table)) if energy_models else {}
+    gated = GLOBAL_METRICS + tuple(m for model in energy_models
+                                   for m in columns.gated(columns.estimator_columns(model.spec)))
+    summary = {row["model"]: {**row, **extra.get(row["model"], {})} for row in summary_rows(runs, table)}
     layers: dict[str, dict[str, dict[str, float]]] = {run.name: {} for run in runs}
     for row in layer_rows(runs, table):
         layers[row["model"]][row["layer"]] = {m: row[m] for m in LAYER_METRICS if row[m] is not None}
     return {
         run.name: {
             "variant": run.variant,
-            "global": {m: summary[run.name][m] for m in GLOBAL_METRICS if summary[run.name][m] is not None},
+            "global": {m: summary[run.name][m] for m in gated if summary[run.name][m] is not None},
             "layers": layers[run.name],
             "unclassified": sorted({op.op for op in run.result.unclassified}),
         }
@@ -89,8 +100,11 @@ def write_baseline(
     seed: int,
     episodes: int,
     env: str | None,
+    energy_models: Sequence[EnergyModel] | None = None,
 ) -> None:
-    """Create or replace the baseline at ``path`` from freshly profiled ``runs``."""
+    """Create or replace the baseline at ``path`` from freshly profiled ``runs``; ``energy_models``: the
+    estimators whose central energies it records (None: the default selection)."""
+    models = tuple(energy_models) if energy_models is not None else parse_specs(None)
     document = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
@@ -98,7 +112,8 @@ def write_baseline(
         "episodes": episodes,
         "env": env,
         "energy_table": table.as_dict(),
-        "models": _watched(runs, table),
+        "energy_models": [model.spec for model in models],
+        "models": _watched(runs, table, models),
     }
     atomic_write_text(Path(path), json_text(document))
 
@@ -150,6 +165,13 @@ def read_baseline(path: Path) -> Baseline:
         table_data["e_mult"],
         name=str(table_data.get("name", "baseline")),
     )
+    specs = data.get("energy_models", [])
+    if not isinstance(specs, list) or not all(isinstance(spec, str) for spec in specs):
+        raise bad("energy_models is not a list of estimator names")
+    try:
+        energy_models = parse_specs(specs) if specs else ()
+    except SpikeprofError as exc:
+        raise bad(f"energy_models: {exc}") from None
     models = data.get("models")
     if not isinstance(models, dict) or not models:
         raise bad("no models")
@@ -168,7 +190,7 @@ def read_baseline(path: Path) -> Baseline:
             values.extend(metrics.values())
         if not all(_number(v) for v in values):
             raise bad(f"model {name!r} has a value that is not a finite number")
-    return Baseline(path, seed, episodes, env, table, models)
+    return Baseline(path, seed, episodes, env, table, models, energy_models)
 
 
 def _moved(baseline: float, now: float, rtol: float) -> bool:
@@ -179,7 +201,7 @@ def compare(baseline: Baseline, runs: Sequence[RolloutProfile], rtol: float) -> 
     """Watched values that moved beyond ``rtol``; a model or layer missing on either side is an error."""
     if not (math.isfinite(rtol) and rtol >= 0):
         raise SpikeprofError(f"rtol must be a finite number >= 0, got {rtol}")
-    now = _watched(runs, baseline.table)
+    now = _watched(runs, baseline.table, baseline.energy_models)
     changes = []
     for name, current in now.items():
         if name not in baseline.models:

@@ -1,4 +1,5 @@
-"""The column registry: every column of ``layers.csv``, ``timesteps.csv`` and ``summary.csv``, declared once.
+"""The column registry: every column of ``layers.csv``, ``timesteps.csv``, ``summary.csv``, ``energy.csv``
+and ``breakeven.csv``, declared once.
 
 Each :class:`Column` says what the value means and its unit, whether ``spikeprof check`` watches
 it (``gated``: the baseline records it and the gate compares it) and whether ``report.md`` shows it
@@ -9,6 +10,10 @@ Counts and energies are **per decision** (one environment step = one forward of 
 its T time steps), averaged over every decision of the profiled episodes; energies are in pJ.
 Densities are fractions (0..1) of neuron outputs that are non-zero. An empty cell means "does not
 apply" (e.g. the density of a layer without spiking neurons).
+
+The selected energy estimators (``--energy-model``, ``reporting.energy_models``) add six columns
+each to ``summary.csv`` (``estimator_columns``), named after the estimator's spec, e.g.
+``energy_pj[memory:event]``; their central energy is gated.
 """
 
 from __future__ import annotations
@@ -124,9 +129,74 @@ SUMMARY = (
     Column("unclassified_ops", "calls of ops the profiler has no rule for (listed in summary.json)"),
 )
 
+# -- energy.csv: tidy, one row per model, layer (and time step), estimator and component --------
+
+ENERGY = (
+    Column("model", "the model's name"),
+    Column("layer", "the module's dotted name; (net) is the whole net (the sum of its layers' rows)"),
+    Column("t", "time step 0..T-1 for a spiking neuron layer, whose figure is split over its steps "
+                "(outputs, spikes and traffic at t; membrane ops per neuron-step plus resets per spike); "
+                "empty where it does not apply (synaptic and other layers, (net))"),
+    Column("estimator", "the estimator's spec as selected with --energy-model (paper, compute, "
+                        "memory:event, hardware:loihi, ...)"),
+    Column("dataflow", "dense or event for a memory-traffic estimator, else empty"),
+    Column("component", "the estimator's component (e.g. mac, ac, other; compute, weights, activations, "
+                        "state, spikes; synaptic, neuron, routing)"),
+    Column("pJ", "energy at the constants' central values, pJ per decision"),
+    Column("low", "energy with every constant at its low end, pJ per decision"),
+    Column("high", "energy with every constant at its high end, pJ per decision"),
+)
+#: Rows of a layer whose pJ, low and high are all 0 are left out; (net) rows are always written, so
+#: for one model and estimator the (net) rows of a component equal the sum of its layer rows.
+
+# -- breakeven.csv: per spiking model, spike-driven synaptic layer, (net), (whole net), estimator --
+
+BREAKEVEN = (
+    Column("model", "the spiking model's name"),
+    Column("layer", "a spike-driven synaptic layer; (net): all of them at one common input density; "
+                    "(whole net): the whole spiking net against the profiled ANN"),
+    Column("estimator", "the estimator's spec (as --energy-model spells it)"),
+    Column("dataflow", "dense or event for a memory-traffic estimator, else empty"),
+    Column("versus", "counterpart: the layer(s) run densely for one step per decision (derived from the "
+                     "spiking layer); else the name of the ANN model compared with"),
+    Column("density", "measured input spike density of the layer(s): non-zero inputs / inputs, 0..1"),
+    Column("breakeven", "input density d* at which the spiking side's energy equals the ANN side's, 0..1 "
+                        "(outside: see verdict); empty: energy does not grow with density"),
+    Column("breakeven_low", "the smaller of d* at every constant's low end and at its high end"),
+    Column("breakeven_high", "the larger of d* at every constant's low end and at its high end"),
+    Column("verdict", "breaks even (0 < d* < 1), always wins (d* >= 1), never wins (d* <= 0)"),
+    Column("snn_pj", "the spiking side's energy at the measured density, pJ per decision (central)"),
+    Column("ann_pj", "the ANN side's energy, pJ per decision (central)"),
+    Column("floor_pj", "the spiking side's energy with no input spikes (whole net: no spikes at all), "
+                       "pJ per decision (central)"),
+)
+
+
+def estimator_columns(spec: str) -> tuple[Column, ...]:
+    """The six summary columns of one selected estimator (``spec`` as --energy-model spells it)."""
+    return (
+        Column(f"energy_pj[{spec}]", f"energy under estimator {spec} at central constants, pJ per decision",
+               gated=True),
+        Column(f"energy_pj_low[{spec}]", f"energy under {spec}, each constant at its low end, pJ/decision"),
+        Column(f"energy_pj_high[{spec}]", f"energy under {spec}, each constant at its high end, pJ/decision"),
+        Column(f"vs_ann[{spec}]", f"energy_pj[{spec}] / that of the first ann model profiled with it "
+                                  "(1 for that model itself; empty without one)"),
+        Column(f"vs_ann_low[{spec}]", f"low end of the ratio: energy_pj_low[{spec}] / the ANN's high end "
+                                      "(interval arithmetic, constants independent: a conservative bound)"),
+        Column(f"vs_ann_high[{spec}]", f"high end of the ratio: energy_pj_high[{spec}] / the ANN's low end"),
+    )
+
+
+def summary_table(specs: Sequence[str]) -> tuple[Column, ...]:
+    """``summary.csv``'s columns with the estimators ``specs`` selected: ``SUMMARY``, then six per spec."""
+    return SUMMARY + tuple(column for spec in specs for column in estimator_columns(spec))
+
+
 LAYER_COLUMNS = names(LAYER)
 TIMESTEP_COLUMNS = names(TIMESTEP)
 SUMMARY_COLUMNS = names(SUMMARY)
+ENERGY_COLUMNS = names(ENERGY)
+BREAKEVEN_COLUMNS = names(BREAKEVEN)
 #: What the gate watches: per layer, and per model (the baseline's "layers" and "global").
 LAYER_GATED = gated(LAYER)
 SUMMARY_GATED = gated(SUMMARY)

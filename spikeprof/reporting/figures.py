@@ -1,8 +1,9 @@
 """The profile report's figures (PNG), and the figure helpers every spikeprof PNG is drawn with.
 
 * ``density_per_layer.png``: per-layer output spike density (%), +1 and -1 spikes stacked;
-* ``energy_per_decision.png``: compute energy per decision (µJ), MAC / AC / other parts stacked;
 * ``density_over_time.png``: spike density (%) of each spiking layer at each time step t.
+
+The energy figures (``energy_per_decision.png``, ``breakeven.png``) are in ``energy_figures``.
 
 A plot writes to ``target``: a path or a binary file handle (``spikeprof.files.atomic_write``
 passes one). :func:`new_figure` and :func:`save_png` fix the size in pixels (110 dpi) and drop
@@ -18,7 +19,6 @@ from typing import IO, Any
 
 from spikeprof.profiler import energy
 from spikeprof.reporting.rollouts import RolloutProfile
-from spikeprof.reporting.tables import summary_rows
 
 #: Where a figure goes: a file path or an open binary handle.
 Target = Path | IO[bytes]
@@ -86,47 +86,6 @@ def plot_density_per_layer(target: Target, runs: Sequence[RolloutProfile], table
         ax.grid(axis="x", alpha=0.3)
     axes[0].legend(loc="lower right", fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    save_png(fig, target)
-
-
-def plot_energy_per_decision(
-    target: Target, runs: Sequence[RolloutProfile], table: energy.EnergyTable
-) -> None:
-    """Energy per decision per model: MAC, AC and other-arithmetic parts stacked; paper estimate marked."""
-    rows = summary_rows(runs, table)
-    _, fig = new_figure(max(4.5, 1.6 * len(rows) + 2.5) + 2.6, 4.2)
-    ax = fig.add_subplot()
-    x = range(len(rows))
-    mac = [row["energy_mac_pj"] / 1e6 for row in rows]
-    ac = [row["energy_ac_pj"] / 1e6 for row in rows]
-    other = [row["energy_other_pj"] / 1e6 for row in rows]
-    ax.bar(x, mac, color="#3b75af", label=f"MACs x {table.e_mac:g} pJ")
-    ax.bar(x, ac, bottom=mac, color="#e08a2c", label=f"ACs x {table.e_ac:g} pJ")
-    ax.bar(
-        x,
-        other,
-        bottom=[m + a for m, a in zip(mac, ac, strict=True)],
-        color="#8c8c8c",
-        label="norm, softmax, scale, membrane, elementwise",
-    )
-    ax.scatter(
-        x,
-        [row["energy_pj_paper"] / 1e6 for row in rows],
-        marker="D",
-        color="black",
-        zorder=3,
-        label="paper formula (appendix)",
-    )
-    for i, row in enumerate(rows):
-        ax.text(
-            i, row["energy_pj"] / 1e6, f"{row['energy_pj'] / 1e6:.3g}", ha="center", va="bottom", fontsize=8
-        )
-    ax.set_xticks(list(x), [f"{row['model']}\n({row['variant']})" for row in rows], fontsize=8)
-    ax.set_ylabel("energy per decision (µJ)")
-    ax.set_title(f"Energy per decision, compute only ({table.name} table, 45 nm)", fontsize=10)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     save_png(fig, target)
 

@@ -9,6 +9,7 @@ from torch import nn
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import ProfileResult, profile
+from spikeprof.profiler.energy.models import parameter_bytes
 from spikeprof.reporting.net_rules import MODULE_RULES
 from spikeprof.rl.rollout import EpisodeStats, greedy_policy, run_episodes, summarize
 
@@ -18,7 +19,9 @@ class RolloutProfile:
     """One model profiled over ``episodes`` greedy episodes (episode i resets with ``seed + i``).
 
     ``result`` holds totals over all decisions; ``decisions`` (= forwards of the model, one per
-    environment step) normalises them per decision.
+    environment step) normalises them per decision. ``param_bytes``: {layer: bytes of its own
+    parameters} (``energy.models.parameter_bytes``), where the memory estimators place its weights
+    (None: unknown, the estimators' upper bound).
     """
 
     name: str
@@ -30,6 +33,7 @@ class RolloutProfile:
     episodes: tuple[EpisodeStats, ...]
     result: ProfileResult
     meta: dict[str, Any] = field(default_factory=dict)
+    param_bytes: dict[str, int] | None = None
 
     @property
     def decisions(self) -> int:
@@ -59,6 +63,7 @@ def profile_rollouts(
     (a model that bypasses its own ``forward`` would otherwise be under-counted silently).
     """
     policy = greedy_policy(model, device=device, seed=seed)
+    param_bytes = parameter_bytes(policy.model)
     try:
         # spikeprof's nets run every neuron's T steps inside one forward: "forward" sequences.
         with profile(policy.model, sequence="forward", module_rules=MODULE_RULES) as prof:
@@ -81,4 +86,5 @@ def profile_rollouts(
         episodes=tuple(stats),
         result=result,
         meta=dict(meta or {}),
+        param_bytes=param_bytes,
     )
