@@ -1,4 +1,4 @@
-"""`spikeprof energy-models`: list the energy tables, memory levels, constants and hardware profiles.
+"""`spikeprof energy-models`: list energy tables, memory levels, constants, hardware profiles, estimators.
 
 Exit codes: 0 success; 2 bad input (an unreadable or invalid ``--profile`` file).
 """
@@ -29,7 +29,8 @@ def energy_models(
         from spikeprof.profiler.energy.hardware import load_profile
 
         users = [load_profile(path) for path in profile]
-        sections = catalog(users)
+        sections = [section for section in catalog(users) if section.title != "Estimators"]
+        sections.append(_selection())
     from rich.console import Console
 
     console = Console()
@@ -37,6 +38,22 @@ def energy_models(
         _print_rich(console, sections)
     else:  # a pipe or a log: plain aligned text, no wrapping at 80 columns
         typer.echo(_plain(sections))
+
+
+def _selection() -> Section:
+    """How `spikeprof profile --energy-model` names the estimators (replaces the catalog's usage lines)."""
+    from spikeprof.profiler.energy.catalog import Section
+    from spikeprof.reporting.energy_models import DEFAULT_SPECS, valid_specs
+
+    return Section("Selecting estimators in reports (spikeprof profile / check --energy-model)", (), [], [
+        f"names: {', '.join(valid_specs())}, hardware:FILE.json (a user profile)",
+        f"default: {','.join(DEFAULT_SPECS)}",
+        "every report file names an estimator this way (energy.csv, breakeven.csv, summary.csv "
+        "energy_pj[NAME] / vs_ann[NAME], the figures, report.md); compute-only figures (layerwise "
+        "energy_pj, energy_pj_paper) stay in layers.csv / summary.csv as before",
+        "an ANN under memory:event has no spike inputs: every synaptic op falls back to the dense rule, "
+        "so it is charged as on a dense accelerator (equal to memory:dense)",
+    ])
 
 
 def _plain(sections: list[Section]) -> str:
