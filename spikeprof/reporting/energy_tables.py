@@ -135,7 +135,7 @@ def _breakeven_section(report: EnergyReport, breakeven: Sequence[dict[str, Any]]
              "one step per decision, MACs); `(whole net)`: the whole spiking net against "
              f"{report.reference.name if report.reference else 'the ANN'} (floor: no spikes at all). "
              "Per layer: `breakeven.csv`; plot: `breakeven.png`.", "",
-             "| model | estimator | layers | measured d | d* [low, high] | verdict | floor µJ | ANN µJ |",
+             "| spiking model | estimator | layers | measured d | d* [low, high] | verdict | floor µJ | ANN µJ |",
              "|---|---|---|---|---|---|---|---|"]
     for row in breakeven:
         if row["layer"] not in (NET, WHOLE):

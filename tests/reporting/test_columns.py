@@ -13,6 +13,7 @@ import spikeprof
 from spikeprof import nets
 from spikeprof.profiler import energy
 from spikeprof.reporting import baseline, columns
+from spikeprof.reporting.energy_models import DEFAULT_SPECS
 from spikeprof.reporting.rollouts import profile_rollouts
 from spikeprof.reporting.tables import layer_rows, summary_rows, timestep_rows
 
@@ -27,20 +28,29 @@ def runs():
 
 
 def test_every_table_declares_each_column_once_with_a_doc():
-    for table in (columns.LAYER, columns.TIMESTEP, columns.SUMMARY):
+    for table in (columns.LAYER, columns.TIMESTEP, columns.SUMMARY, columns.ENERGY, columns.BREAKEVEN,
+                  columns.summary_table(DEFAULT_SPECS)):
         names = columns.names(table)
         assert len(set(names)) == len(names)
         assert all(column.doc for column in table)
     assert not columns.gated(columns.TIMESTEP)  # the gate does not watch single time steps
+    assert not columns.gated(columns.ENERGY) and not columns.gated(columns.BREAKEVEN)
+
+
+def _estimator_gated(specs):
+    return tuple(name for spec in specs for name in columns.gated(columns.estimator_columns(spec)))
 
 
 def test_the_gate_watches_densities_and_energies_and_the_shipped_baseline_holds_just_those():
     # Which columns the gate watches is a decision, written out here once.
     assert columns.SUMMARY_GATED == ("density_mean", "density_max", "energy_pj", "energy_pj_paper")
     assert columns.LAYER_GATED == ("density", "energy_pj")
+    # of each selected estimator, the central energy only (its range and ratio are not gated)
+    assert _estimator_gated(["memory:event"]) == ("energy_pj[memory:event]",)
     shipped = json.loads((Path(__file__).resolve().parents[2] / "reports" / "baseline.json").read_text())
+    watched = columns.SUMMARY_GATED + _estimator_gated(shipped.get("energy_models", []))
     for model in shipped["models"].values():
-        assert set(model["global"]) <= set(columns.SUMMARY_GATED)
+        assert set(model["global"]) <= set(watched)
         assert all(set(metrics) <= set(columns.LAYER_GATED) for metrics in model["layers"].values())
 
 
@@ -68,10 +78,11 @@ def test_a_value_moved_in_any_gated_column_fails_compare(tmp_path, runs):
     assert baseline.compare(baseline.read_baseline(path), runs, 0.0) == []
     document = json.loads(path.read_text())
     model = document["models"]["ssa"]
-    assert list(model["global"]) == list(columns.SUMMARY_GATED)
+    gated = columns.SUMMARY_GATED + _estimator_gated(DEFAULT_SPECS)
+    assert list(model["global"]) == list(gated)
     assert all(set(metrics) <= set(columns.LAYER_GATED) for metrics in model["layers"].values())
 
-    for metric in columns.SUMMARY_GATED:
+    for metric in gated:
         base = _moved(tmp_path / "moved.json", document, ("global",), metric)
         changes = baseline.compare(base, runs, 0.05)
         assert [(c.model, c.layer, c.metric) for c in changes] == [("ssa", "", metric)]

@@ -14,6 +14,7 @@ import spikeprof
 from spikeprof import checkpoint, nets
 from spikeprof.cli import app
 from spikeprof.reporting import columns
+from spikeprof.reporting.energy_models import DEFAULT_SPECS
 
 runner = CliRunner()
 
@@ -60,9 +61,9 @@ def test_profile_writes_every_report_and_the_same_seed_gives_identical_csvs(tmp_
     for name in ("a", "b"):
         result = runner.invoke(app, ["profile", *args, "--out", str(tmp_path / name), "--format", "md"])
         assert result.exit_code == 0, result.output
-    for csv_name in ("layers.csv", "timesteps.csv", "summary.csv"):
+    for csv_name in ("layers.csv", "timesteps.csv", "summary.csv", "energy.csv", "breakeven.csv"):
         assert (tmp_path / "a" / csv_name).read_bytes() == (tmp_path / "b" / csv_name).read_bytes()
-    for png in ("density_per_layer.png", "energy_per_decision.png", "density_over_time.png"):
+    for png in ("density_per_layer.png", "energy_per_decision.png", "density_over_time.png", "breakeven.png"):
         assert (tmp_path / "a" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "a" / "report.md").is_file()
     assert not [p for p in (tmp_path / "a").iterdir() if p.name.startswith(".")]  # no temp files left
@@ -71,7 +72,8 @@ def test_profile_writes_every_report_and_the_same_seed_gives_identical_csvs(tmp_
     summary = {row["model"]: row for row in read_rows(tmp_path / "a" / "summary.csv")}
     assert list(layers[0]) == list(columns.LAYER_COLUMNS)
     assert list(read_rows(tmp_path / "a" / "timesteps.csv")[0]) == list(columns.TIMESTEP_COLUMNS)
-    assert list(read_rows(tmp_path / "a" / "summary.csv")[0]) == list(columns.SUMMARY_COLUMNS)
+    default = columns.names(columns.summary_table(DEFAULT_SPECS))
+    assert list(read_rows(tmp_path / "a" / "summary.csv")[0]) == list(default)
     markdown = (tmp_path / "a" / "report.md").read_text().splitlines()
     headers = [line for line in markdown if line.startswith("| model |")]
     assert headers == [
