@@ -17,7 +17,8 @@ def test_energy_models_lists_tables_memory_and_profiles():
     for word in ("fp32 (default)", "int8", "sram 8 KiB", "dram", "1300 - 2600", "sj simple per byte",
                  "Hardware profile loihi", "Hardware profile truenorth", "Hardware profile spinnaker2",
                  "23.6 - 47.2", "Davies et al.", "static power included", "Selecting estimators in reports",
-                 "Named estimators", "hardware:truenorth", "memory", "simple", "estimate_simple_energy"):
+                 "Named estimators", "hardware:truenorth", "memory", "simple", "estimate_simple_energy",
+                 "lemaire-exact", "lemaire sram 32 KiB", "1000-word FIFO", "analytical_energy.py"):
         assert word in result.output, word
     assert "User profile" not in result.output
 

@@ -6,7 +6,9 @@ coincidences, quadratic in density), every estimator is linear in the input dens
 events = d x input numel, ACs = events x the measured mean fan-out (ACs / input non-zeros), the
 event dataflow's weight reads and accumulator read-modify-writes are linear in ACs (its bias
 reads are fixed), and the input events are routed to the layer (``hardware``: events x
-spike_routed; ``memory`` under ``event``: events x address bytes at the layer's activation level).
+spike_routed; ``memory`` under ``event``: events x address bytes at the layer's activation level);
+``lemaire`` / ``lemaire-exact`` charge per event (FIFO read, weights, membranes, addressing) and
+per output (bias), at capacities that do not depend on the density.
 So ``E_snn(d) = fixed + slope x d``, evaluated at d = 0 and d = 1. ``paper`` reads ``d`` as its
 density: ``E_snn(d) = dense_macs x E_AC x d``.
 
@@ -31,7 +33,7 @@ from spikeprof.profiler.energy.estimators import ESTIMATORS, EstimatorInfo, get_
 from spikeprof.profiler.energy.models import Context
 from spikeprof.profiler.energy.ranges import Range
 from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES, EnergyTable
-from spikeprof.profiler.result import LayerProfile, ProfileResult, Traffic
+from spikeprof.profiler.result import LayerProfile, OpGroup, ProfileResult, Synapses, Traffic
 
 NET = "(net)"
 ENDS = ("low", "central", "high")
@@ -60,8 +62,16 @@ def eligible(layer: LayerProfile) -> bool:
     return layer.dense_macs > 0 and layer.macs == 0 and dense.weights > 0 and layer.input_nnz > 0
 
 
+_EVENT_FIELDS = ("events", "acs", "conv_events", "lemaire_weight_uses", "lemaire_acs")  # linear in events
+
+
+def _scale_events(group: OpGroup, scale: float) -> OpGroup:
+    return replace(group, **{name: getattr(group, name) * scale for name in _EVENT_FIELDS})
+
+
 def what_if(layer: LayerProfile, density: float) -> LayerProfile:
-    """``layer`` with its input density set to ``density``: ACs and event-dataflow traffic scaled."""
+    """``layer`` with its input density set to ``density``: ACs, event-dataflow traffic and the event
+    groups' event counts (``synapses``, e.g. ``lemaire``) scaled."""
     events = density * layer.input_numel
     scale = events / layer.input_nnz
     event = layer.traffic.get("event", Traffic())
@@ -69,7 +79,11 @@ def what_if(layer: LayerProfile, density: float) -> LayerProfile:
     linear = layer.acs * itemsize  # weight bytes read by the events (the rest: bias, once per step)
     fixed = max(event.weights - linear, 0)
     scaled = replace(event, weights=fixed + linear * scale, state=event.state * scale)
-    return replace(layer, acs=layer.acs * scale, input_nnz=events, traffic={**layer.traffic, "event": scaled})
+    syn = layer.synapses
+    synapses = replace(syn, event_weights=_scale_events(syn.event_weights, scale),
+                       event_products=_scale_events(syn.event_products, scale))
+    return replace(layer, acs=layer.acs * scale, input_nnz=events, traffic={**layer.traffic, "event": scaled},
+                   synapses=synapses)
 
 
 def ann_counterpart(layer: LayerProfile, num_steps: int) -> LayerProfile:
@@ -77,10 +91,14 @@ def ann_counterpart(layer: LayerProfile, num_steps: int) -> LayerProfile:
     t = num_steps
     dense = layer.traffic.get("dense", Traffic())
     one_step = Traffic(dense.weights / t, dense.inputs / t, dense.outputs / t, dense.state / t)
+    ev = layer.synapses.event_weights  # an eligible layer's parameter ops are all event-driven
+    dense_ops = OpGroup(ops=ev.ops, steps=ev.steps / t, events=ev.inputs / t, macs=ev.macs / t,
+                        inputs=ev.inputs / t, outputs=ev.outputs / t, param_bytes=ev.param_bytes / t,
+                        conv_inputs=ev.conv_inputs / t, conv_macs=ev.conv_macs / t, taps=ev.taps)
     return replace(layer, dense_macs=layer.dense_macs / t, macs=layer.dense_macs / t, acs=0,
                    other_adds=layer.other_adds / t, other_mults=layer.other_mults / t,
                    input_nnz=layer.input_numel / t, input_numel=layer.input_numel / t,
-                   traffic={"dense": one_step, "event": one_step})
+                   traffic={"dense": one_step, "event": one_step}, synapses=Synapses(dense_weights=dense_ops))
 
 
 def _routing(info: EstimatorInfo, layer: LayerProfile, ctx: Context, events: float) -> Range:

@@ -98,6 +98,11 @@ def estimators_section() -> Section:
     rows = [(info.name, info.includes, info.excludes) for info in REGISTRY.values()]
     notes = [f"{info.name}: source: {info.sources}" for info in REGISTRY.values()]
     notes.append("memory: per dataflow (dense | event); hardware: also any user profile; all in pJ as ranges")
+    fifo = constants.LEMAIRE_FIFO.central
+    notes.append("lemaire, lemaire-exact: 32-bit words x pJ/byte of the array that holds them: "
+                 "SpikingJelly's interpolation of the lemaire sram points in its size (central), the hull "
+                 f"with qualia's formula (low - high); spike events read / written at a {fifo:g}-word FIFO "
+                 "(SpikingJelly's default, after the paper's experiments)")
     columns = ("estimator", "includes", "excludes")
     return Section("Named estimators (engine library, pJ)", columns, rows, notes)
 

@@ -14,6 +14,12 @@ Sources:
   24.96 pJ per byte of weights read.
 * qualia-plugin-snn's implementation of Lemaire et al.: ``1.09e-5 x bits_in_array + 13.2`` pJ per
   access (it agrees with a least-squares line through the three Horowitz SRAM points above).
+* Lemaire et al. (ICONIP 2022) as SpikingJelly 2.0's ``estimate_lemaire_energy`` runs it
+  (``op_counter/analytical_energy.py``): 32-bit accesses (4 bytes), int32 add 0.1 pJ and mult 3.1
+  pJ (Horowitz), and per byte the linear interpolation of (0 B, 0 pJ), (8 KiB, 10 / 4), (32 KiB,
+  20 / 4), (1 MiB, 100 / 4) in the capacity of the array, flat beyond 1 MiB: it charges the 10 /
+  20 / 100 pJ figures per 32-bit access, where Horowitz quotes 64-bit ones (the ``memory`` levels
+  above keep 64-bit). Input / output FIFO of each spiking layer: 1000 messages (the paper's setup).
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ HOROWITZ = 'Horowitz, "Computing\'s energy problem", ISSCC 2014 (45 nm, 0.9 V)'
 SJ_LEMAIRE = "SpikingJelly 2.0 op_counter, Lemaire et al. port (ICONIP 2022, arXiv 2210.13107)"
 SJ_SIMPLE = "SpikingJelly 2.0 op_counter, estimate_simple_energy"
 QUALIA = "qualia-plugin-snn, Lemaire et al. energy estimation (ICONIP 2022, arXiv 2210.13107)"
+LEMAIRE = ('Lemaire et al., "An analytical estimation of spiking neural networks energy efficiency", '
+           "ICONIP 2022 (arXiv 2210.13107)")
 SINGLE = "single published figure: low = central = high"
 
 
@@ -98,6 +106,32 @@ SJ_SIMPLE_PER_BYTE = Constant(
     "sj simple per byte", Range.exact(24.96), "pJ per byte", SJ_SIMPLE,
     SINGLE + "; charged per byte of weights read per use (no reuse) and of neuron state",
 )
-OTHER: dict[str, Constant] = {c.name: c for c in (QUALIA_SLOPE, QUALIA_INTERCEPT, SJ_SIMPLE_PER_BYTE)}
+LEMAIRE_WORD_BYTES = 4  # SpikingJelly's _LEMAIRE_ACCESS_WIDTH_BYTES: every access is one 32-bit word
+_LEMAIRE_CURVE = ("SpikingJelly interpolates pJ per byte linearly in the array's capacity through (0 B, 0) "
+                  "and the three points, flat beyond 1 MiB; range: the hull with qualia's formula per "
+                  "32-bit access")
+
+
+def _lemaire_sram(size: str, capacity_bytes: int, pj: float) -> Constant:
+    return Constant(f"lemaire sram {size}", Range.exact(pj), "pJ per 32-bit access",
+                    f"{SJ_LEMAIRE}; {HOROWITZ}", f"{SINGLE} (SpikingJelly's point, {pj / 4:g} pJ per byte); "
+                    + _LEMAIRE_CURVE)
+
+
+LEMAIRE_SRAM = (
+    (8 * KIB, _lemaire_sram("8 KiB", 8 * KIB, 10.0)),
+    (32 * KIB, _lemaire_sram("32 KiB", 32 * KIB, 20.0)),
+    (1024 * KIB, _lemaire_sram("1 MiB", 1024 * KIB, 100.0)),
+)
+LEMAIRE_FIFO = Constant(
+    "lemaire fifo", Range.exact(1000.0), "32-bit messages per layer FIFO", SJ_LEMAIRE,
+    SINGLE + "; spike reads and writes are charged at this array's size (SpikingJelly's default, "
+    "after the paper's experiments)",
+)
+INT32_ADD = COMPUTE["int32 add"]  # Lemaire et al. / SpikingJelly / qualia: 45 nm int32
+INT32_MULT = COMPUTE["int32 mult"]
+OTHER: dict[str, Constant] = {c.name: c for c in (QUALIA_SLOPE, QUALIA_INTERCEPT, SJ_SIMPLE_PER_BYTE,
+                                                  *(c for _, c in LEMAIRE_SRAM))}
+# LEMAIRE_FIFO is a size, not an energy: it is not among the (pJ) CONSTANTS; catalog names it.
 
 CONSTANTS: dict[str, Constant] = {**COMPUTE, **MEMORY, **OTHER}

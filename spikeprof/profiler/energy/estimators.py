@@ -17,6 +17,13 @@ hardware:<profile>     synaptic ops (ACs + MACs) x synop + neuron updates  synap
 simple                 SpikingJelly 2.0 estimate_simple_energy: MAC x 4.6  mac, ac, parameters, state
                        + AC x 0.9 + 24.96 pJ/byte x (weights per use +
                        neuron state read and write)
+lemaire                Lemaire et al. 2022 as SpikingJelly 2.0's           ops, addressing, inputs,
+                       estimate_lemaire_energy runs it: int32 ops +        outputs, parameters,
+                       addressing + 32-bit words x pJ/byte of the array's  potentials
+                       size; per conv input event C_out/g x k^2 weight
+                       and membrane accesses (its approximation)
+lemaire-exact          lemaire with the exact event fan-outs (the          as lemaire
+                       counter's ACs) and attention products
 =====================  ==================================================  ==============================
 
 Sources: each ``EstimatorInfo.sources``; the formulas in :mod:`models`. These estimators are an
@@ -29,7 +36,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 from spikeprof.errors import SpikeprofError
-from spikeprof.profiler.energy import constants, models
+from spikeprof.profiler.energy import constants, lemaire, models
 from spikeprof.profiler.energy.hardware import PROFILES, HardwareProfile
 from spikeprof.profiler.energy.models import Context
 from spikeprof.profiler.energy.ranges import Range
@@ -92,6 +99,10 @@ HW_INCLUDES = ("synaptic ops (ACs, plus MACs charged as synaptic ops: a lower bo
                "neuron updates (active = spiking neuron-steps, inactive = the rest), spikes routed (0 hops)")
 HW_EXCLUDES = "hops between cores (mapping), off-chip memory, I/O, host; see the profile's own excludes"
 _COMPUTE_EXCLUDES = "memory traffic, addressing, static power"
+_LEMAIRE_EXCLUDES = ("norms, pooling, encoders, elementwise ops, routing between cores, leakage / static "
+                     "power, DRAM (arrays above 1 MiB cost as 1 MiB, centrally)")
+_LEMAIRE_SOURCES = (f"{constants.LEMAIRE}; {constants.SJ_LEMAIRE} (spikingjelly 2.0.0 "
+                    f"op_counter/analytical_energy.py); {constants.QUALIA} (ranges); {constants.HOROWITZ}")
 
 ESTIMATORS: dict[str, EstimatorInfo] = {
     "paper": EstimatorInfo(
@@ -115,6 +126,19 @@ ESTIMATORS: dict[str, EstimatorInfo] = {
         "parameters; neuron state read + written per neuron-step)",
         "bias reads per output (SJ charges them), inputs, outputs, routing, norm / attention traffic",
         f"{constants.SJ_SIMPLE} (spikingjelly 2.0.0 op_counter/simple_energy.py); {constants.HOROWITZ}"),
+    "lemaire": EstimatorInfo(
+        "lemaire", lemaire.lemaire_layer,
+        "Lemaire's formulas as SpikingJelly runs them: MACs / ACs (int32), addressing, spike events read "
+        "from / written to the FIFO, dense inputs and outputs, weights and biases, membrane potentials "
+        "(per event and per neuron-step), each access at the pJ/byte of its array's size; per conv input "
+        "event C_out/g x k^2 weights and membranes, C_out/g x ceil(k/s)^2 ACs (the paper's approximation)",
+        _LEMAIRE_EXCLUDES + "; attention products (no formula in the paper)", _LEMAIRE_SOURCES),
+    "lemaire-exact": EstimatorInfo(
+        "lemaire-exact", lemaire.lemaire_exact_layer,
+        "lemaire with exact event fan-outs (the counter's ACs per event: weights read, membranes "
+        "read + written), ternary -1 events, attention products (the other operand read and the "
+        "accumulator read + written per AC)",
+        _LEMAIRE_EXCLUDES, _LEMAIRE_SOURCES),
 }
 for _name in ("loihi", "truenorth", "spinnaker2"):
     _profile = PROFILES[_name]
