@@ -37,6 +37,12 @@ outputs, state, spikes_routed in bytes, and fallback_ops), ``step.traffic`` per 
 neuron layer, ``result.traffic("event")`` for the model; the two dataflows and their rules are
 in ``traffic`` (``address_bytes``: bytes per routed spike event, default ``ADDRESS_BYTES`` = 4).
 
+Training steps: ``profile_training(model, target=, optimizer=)`` counts the phases of an update
+(``with prof.phase("backward"): loss.backward()``: online and target forward, loss, backward,
+optimizer) with the same rules, backward ops attributed to the module whose forward they
+differentiate, optimizer ops to the module owning the parameter; ``result().phase(name)`` is a
+``ProfileResult`` per phase (see ``training``; the backward and optimizer rules: ``grad_rules``).
+
 Extending the counts::
 
     from spikeprof.profiler import leaves, rules
@@ -63,24 +69,31 @@ import torch
 from torch import nn
 
 from spikeprof.errors import SpikeprofError, check_choice
-from spikeprof.profiler import leaves, optable, rules
+from spikeprof.profiler import leaves, optable
+from spikeprof.profiler.assemble import Row, layer_profiles
 from spikeprof.profiler.counters import Counters
 from spikeprof.profiler.dispatch import CountingMode
 from spikeprof.profiler.result import LayerProfile, ProfileResult, StepProfile, Traffic, UnclassifiedOp
 from spikeprof.profiler.scopes import CallLog, ModuleTable, ScopeStack, ScopeTracker
-from spikeprof.profiler.spikes import RESET_ADDS_PER_SPIKE, NeuronRecorder, find_neurons
+from spikeprof.profiler.spikes import NeuronRecorder, find_neurons
 from spikeprof.profiler.synaptic import OperandClassifier
-from spikeprof.profiler.traffic import ADDRESS_BYTES, layer_synapses, layer_traffic, step_traffic
+from spikeprof.profiler.traffic import ADDRESS_BYTES
+from spikeprof.profiler.training import OUTSIDE, PHASES, TrainingProfiler, TrainingResult, profile_training
 
 __all__ = [
     "ADDRESS_BYTES",
+    "OUTSIDE",
+    "PHASES",
     "LayerProfile",
     "ProfileResult",
     "Profiler",
     "StepProfile",
     "Traffic",
+    "TrainingProfiler",
+    "TrainingResult",
     "UnclassifiedOp",
     "profile",
+    "profile_training",
 ]
 
 SEQUENCES = ("forward", "manual")
@@ -192,55 +205,19 @@ class Profiler:
     def result(self) -> ProfileResult:
         """The counts so far (one host read of the device accumulators)."""
         raw = self._counters.read()
-        address = self.address_bytes
-        steps_by_layer: dict[int, list[StepProfile]] = {}
-        neuron_bytes: dict[int, int] = {}
-        for (layer, t), step in sorted(raw.steps.items()):
-            traffic = step_traffic(step.nbytes, step.pos + step.neg, address)
-            profile_t = StepProfile(t, step.numel, step.pos, step.neg, traffic)
-            steps_by_layer.setdefault(layer, []).append(profile_t)
-            neuron_bytes[layer] = neuron_bytes.get(layer, 0) + step.nbytes
-        layers = []
         names, modules = self._table.names, self._table.modules
-        for index, totals in enumerate(raw.layers):
-            steps = tuple(steps_by_layer.get(index, ()))
-            pos = sum(s.spikes_pos for s in steps)
-            neg = sum(s.spikes_neg for s in steps)
-            other = {col: adds + mults for col, (adds, mults) in totals.other.items()}
-            reset_adds = RESET_ADDS_PER_SPIKE * (pos + neg)
-            other[rules.NEURON] += reset_adds
-            adds = sum(a for a, _ in totals.other.values()) + reset_adds
-            mults = sum(m for _, m in totals.other.values())
-            if not (totals.synaptic_ops or adds or mults or steps):
-                continue  # containers with no work of their own
-            layers.append(
-                LayerProfile(
-                    name=names[index],
-                    kind=type(modules[index]).__name__,
-                    spike_kind=self._neurons.get(index),
-                    calls=self._log.calls[index],
-                    neuron_steps=self._recorder.steps.get(index, 0),
-                    dense_macs=totals.dense_macs,
-                    macs=totals.macs,
-                    acs=totals.acs,
-                    synaptic_ops=totals.synaptic_ops,
-                    input_nnz=totals.input_nnz,
-                    input_numel=totals.input_numel,
-                    norm_ops=other[rules.NORM],
-                    softmax_ops=other[rules.SOFTMAX],
-                    scale_ops=other[rules.SCALE],
-                    neuron_ops=other[rules.NEURON],
-                    elementwise_ops=other[rules.ELEMENTWISE],
-                    other_adds=adds,
-                    other_mults=mults,
-                    neuron_outputs=totals.neuron_outputs,
-                    spikes_pos=pos,
-                    spikes_neg=neg,
-                    steps=steps,
-                    traffic=layer_traffic(totals, neuron_bytes.get(index, 0), pos + neg, address),
-                    synapses=layer_synapses(totals),
-                )
+        rows = (
+            Row(
+                index,
+                names[index],
+                type(modules[index]).__name__,
+                self._neurons.get(index),
+                self._log.calls[index],
+                self._recorder.steps.get(index, 0),
             )
+            for index in range(len(raw.layers))
+        )
+        layers = layer_profiles(raw, rows, self.address_bytes)
         unclassified = (
             tuple(
                 UnclassifiedOp(names[layer], op, calls)
@@ -249,7 +226,7 @@ class Profiler:
             if self._mode is not None
             else ()
         )
-        return ProfileResult(type(self.model).__name__, self._log.forwards, tuple(layers), unclassified)
+        return ProfileResult(type(self.model).__name__, self._log.forwards, layers, unclassified)
 
 
 def profile(

@@ -35,6 +35,7 @@ _stack_at = torch._C._get_dispatch_stack_at
 _stack_pop = torch._C._pop_torch_dispatch_stack
 _stack_push = torch._C._push_on_torch_dispatch_stack
 _any_autocast = torch._C._is_any_autocast_enabled
+_grad_enabled, _set_grad = torch.is_grad_enabled, torch._C._set_grad_enabled
 _run = rules.run
 _SKIPPED_IN_NEURON = (rules.ELEMENTWISE, rules.SCALE)
 
@@ -116,6 +117,11 @@ class CountingMode(TorchDispatchMode):
         """A neuron's own elementwise ops emulate its membrane update, counted per neuron instead."""
         return self.scope.neuron_depth > 0 and column in _SKIPPED_IN_NEURON
 
+    def element_owners(self, args: tuple, n: int, layer: int) -> list[int]:
+        """Rows of the ``n`` entries of a ``_foreach_*`` op: all ``layer`` (see ``training`` for the
+        optimizer phase, where each entry goes to its parameter's module)."""
+        return [layer] * n
+
     # -- module rules (leaf fast path) ---------------------------------------------------------
 
     def enter_leaf(self, index: int, module: nn.Module, args: tuple) -> bool:
@@ -136,11 +142,17 @@ class CountingMode(TorchDispatchMode):
         if rule.floating_only and not x.is_floating_point():
             return False
         _stack_pop(None)  # first: the counting's own tensor ops are not the model's
+        grad = _grad_enabled()
         try:
+            if grad:  # in a training step: the counting's views and copies record no graph
+                _set_grad(False)
             counted = rule.count(self, index, module, x)
         except BaseException:
             _stack_push(self)
             raise
+        finally:
+            if grad:
+                _set_grad(True)
         if counted:
             self._popped = True
         else:

@@ -12,12 +12,16 @@ Rules:
   (``Attention``): synaptic ops, counted value-aware (dense MACs, and MACs or ACs per operand)
   by ``spikeprof.profiler.synaptic``.
 * ``ElementCost(column, adds, mults, basis)``: other arithmetic counted from shapes only (no
-  device work): ``adds`` and ``mults`` per element of the output (``basis="out"``) or of the
-  first tensor argument (``"in"``). ``ScaleOrElementwise`` (mul, div) goes to the ``scale``
+  device work): ``adds`` and ``mults`` per element of the output (``basis="out"``), of the
+  first tensor argument (``"in"``) or of the argument at position ``basis`` (an int: e.g. the
+  source of ``scatter_add``). ``ScaleOrElementwise`` (mul, div) goes to the ``scale``
   column when one operand is a scalar (a number or a one-element tensor), else ``elementwise``.
-  ``NormCost``: layer/group/batch norm, eval or train per call from the op's ``training``
-  argument.
+  ``ScaledCost`` (add / sub with ``alpha``, addcmul / addcdiv with ``value``): one more multiply
+  per element when that factor is not 1. ``NormCost``: layer/group/batch norm (and their
+  backward ops), eval or train per call from the op's ``training`` / ``train`` argument.
 * ``FREE``: no arithmetic (views, copies, casts, creation, random draws, indexing).
+* Backward and optimizer ops (``convolution_backward``, fused attention's backward,
+  ``_foreach_*``, ``_fused_adam_``): ``grad_rules``.
 * ``CountFn(fn)``: ``fn(args, kwargs, out) -> {column: (adds, mults)}`` for a user's op.
 
 Cost conventions (per element; ``adds`` covers add, subtract, compare, select, max; ``mults``
@@ -70,6 +74,11 @@ class CountContext(Protocol):
 
     def skip_in_neuron(self, column: str) -> bool: ...
 
+    def element_owners(self, args: tuple, n: int, layer: int) -> list[int]:
+        """The row of each of the ``n`` entries of a ``_foreach_*`` op's lists (``layer`` each, except
+        in a training profile's optimizer phase, where each entry goes to its parameter's module)."""
+        ...
+
 
 def run(func, args, kwargs, layer):
     """The handler of a free op: run it, count nothing (the dispatch mode short-cuts it)."""
@@ -106,29 +115,75 @@ FREE = Free()
 
 @dataclass(frozen=True)
 class ElementCost:
-    """Cost of a shape-counted op: ``adds`` and ``mults`` per element of ``basis`` ("out" or "in")."""
+    """Cost of a shape-counted op: ``adds`` and ``mults`` per element of ``basis`` ("out", "in", or
+    the position of the argument to count, an int)."""
 
     column: str
     adds: int
     mults: int
-    basis: str = "out"
+    basis: str | int = "out"
 
     def __post_init__(self):
-        if self.column not in OTHER_COLUMNS or self.basis not in ("out", "in"):
+        position = type(self.basis) is int and self.basis >= 0
+        if self.column not in OTHER_COLUMNS or not (position or self.basis in ("out", "in")):
             raise SpikeprofError(
                 f"ElementCost({self.column!r}, basis={self.basis!r}): column must be one of "
-                f"{', '.join(OTHER_COLUMNS)} and basis 'out' or 'in'"
+                f"{', '.join(OTHER_COLUMNS)} and basis 'out', 'in' or an argument position"
             )
 
     def handler(self, ctx: CountContext, func) -> Handler:
         add_other, skip = ctx.counters.add_other, ctx.skip_in_neuron
-        column, adds, mults, basis_in = self.column, self.adds, self.mults, self.basis == "in"
+        column, adds, mults, basis = self.column, self.adds, self.mults, self.basis
+        basis_in, position = basis == "in", basis if type(basis) is int else None
 
         def handle(func, args, kwargs, layer):
             out = func(*args, **kwargs)
             if not skip(column):
-                n = _numel(_first_tensor(args)) if basis_in else _numel(out)
+                if position is not None:
+                    n = _numel(args[position]) if len(args) > position else 0
+                else:
+                    n = _numel(_first_tensor(args)) if basis_in else _numel(out)
                 add_other(layer, column, adds * n, mults * n)
+            return out
+
+        return handle
+
+
+def _factor(args: tuple, kwargs: dict, name: str, position: int):
+    """The scalar factor argument ``name`` (keyword, or at ``position``); 1 when absent."""
+    if name in kwargs:
+        return kwargs[name]
+    return args[position] if len(args) > position else 1
+
+
+def is_unit(value) -> bool:
+    """Whether a scale factor is exactly 1 (a multiply by it is free); a tensor factor is not."""
+    return not isinstance(value, torch.Tensor) and value == 1
+
+
+@dataclass(frozen=True)
+class ScaledCost:
+    """An elementwise op with a scalar factor: ``adds`` and ``mults`` per output element, plus one
+    multiply per element when the factor ``name`` (keyword, or positional at ``position``) is not 1:
+    ``add``/``sub``/``rsub`` with ``alpha`` (``a + alpha * b``), ``addcmul``/``addcdiv`` with
+    ``value`` (``a + value * b * c``)."""
+
+    adds: int
+    mults: int
+    name: str
+    position: int
+    column = ELEMENTWISE  # not a field: always this column
+
+    def handler(self, ctx: CountContext, func) -> Handler:
+        add_other, skip = ctx.counters.add_other, ctx.skip_in_neuron
+        adds, mults, name, position = self.adds, self.mults, self.name, self.position
+
+        def handle(func, args, kwargs, layer):
+            out = func(*args, **kwargs)
+            if not skip(ELEMENTWISE):
+                n = _numel(out)
+                extra = 0 if is_unit(_factor(args, kwargs, name, position)) else 1
+                add_other(layer, ELEMENTWISE, adds * n, (mults + extra) * n)
             return out
 
         return handle
@@ -164,8 +219,8 @@ BATCH_NORM_TRAIN = ElementCost(NORM, 4, 3)
 
 @dataclass(frozen=True)
 class NormCost:
-    """A norm op, per input element: ``cost``, or ``eval_cost`` when the op's ``training`` argument is
-    False (batch norm with running statistics)."""
+    """A norm op, per input element: ``cost``, or ``eval_cost`` when the op's ``training`` (backward
+    ops: ``train``) argument is False (batch norm with running statistics)."""
 
     cost: ElementCost
     eval_cost: ElementCost | None = None
@@ -173,7 +228,8 @@ class NormCost:
     def handler(self, ctx: CountContext, func) -> Handler:
         add_other = ctx.counters.add_other
         arg_names = [a.name for a in func._schema.arguments]
-        training_arg = arg_names.index("training") if "training" in arg_names else None
+        flag = next((name for name in ("training", "train") if name in arg_names), None)
+        training_arg = arg_names.index(flag) if flag is not None else None
         if self.eval_cost is None:
             training_arg = None
         cost, eval_cost = self.cost, self.eval_cost

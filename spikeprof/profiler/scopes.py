@@ -29,20 +29,33 @@ from __future__ import annotations
 from collections.abc import Callable, Collection
 from typing import Any, Protocol
 
+import torch
 from torch import nn
 
 ROOT_NAME = "(root)"
 
 
 class ModuleTable:
-    """The model's modules in ``named_modules()`` order, with their names (index = row)."""
+    """The model's modules in ``named_modules()`` order, with their names (index = row).
 
-    def __init__(self, model: nn.Module):
+    Several models (a training step's online and target nets): one after the other, each module
+    once (the first time it is met); ``roots`` are the indices of the models themselves.
+    """
+
+    def __init__(self, model: nn.Module, *more: nn.Module):
         self.modules: list[nn.Module] = []
         self.names: list[str] = []
-        for name, module in model.named_modules():
-            self.names.append(name or ROOT_NAME)
-            self.modules.append(module)
+        self.roots: list[int] = []
+        seen: set[int] = set()
+        for root in (model, *more):
+            for name, module in root.named_modules():
+                if id(module) in seen:
+                    continue
+                seen.add(id(module))
+                if module is root:
+                    self.roots.append(len(self.modules))
+                self.names.append(name or ROOT_NAME)
+                self.modules.append(module)
 
     def __len__(self) -> int:
         return len(self.names)
@@ -94,6 +107,11 @@ class Gate(Protocol):
 
 
 NeuronSink = Callable[[int, nn.Module, Any], None]
+Labeller = Callable[[int, Any, int], None]
+"""``labeller(index, output, first_node)``: a module call returned ``output``; the autograd nodes it
+created have sequence numbers ``>= first_node`` (``training`` labels them for the backward)."""
+
+_next_node = torch._C._autograd._get_sequence_nr  # sequence number the next autograd node gets
 
 
 class ScopeTracker:
@@ -102,7 +120,8 @@ class ScopeTracker:
     ``gate``: told when the innermost module becomes / stops being a spiking neuron (so the mode
     stops intercepting a neuron's own, uncounted ops) and asked to count ``leaves`` (module
     indices with a module rule) on entry. ``on_neuron_output(index, module, output)``: called
-    when a neuron returns, while still suspended.
+    when a neuron returns, while still suspended. ``labeller`` (training profiles only): told
+    about every module call that returns while autograd records, see ``Labeller``.
     """
 
     def __init__(
@@ -115,8 +134,11 @@ class ScopeTracker:
         gate: Gate,
         leaves: Collection[int],
         on_neuron_output: NeuronSink,
+        labeller: Labeller | None = None,
     ):
         self.table, self.log, self.scope = table, log, scope
+        self.roots = frozenset(getattr(table, "roots", (0,)))
+        self.labeller = labeller
         self.neurons = frozenset(neurons)
         self.gate = gate
         self.leaves = frozenset(leaves)
@@ -142,7 +164,7 @@ class ScopeTracker:
 
     def _wrap(self, index: int, module: nn.Module, forward):
         is_neuron = index in self.neurons
-        is_root = index == 0
+        is_root = index in self.roots
         is_leaf = index in self.leaves
         neurons, scope, stack, log = self.neurons, self.scope, self.scope.stack, self.log
         calls = log.calls
@@ -177,8 +199,25 @@ class ScopeTracker:
                         suspend(parent_is_neuron)
             return output
 
+        if self.labeller is not None:
+            call = _labelled(call, index, self.labeller)
         call.__wrapped__ = forward
         return call
+
+
+def _labelled(call, index: int, labeller: Labeller):
+    """``call``, telling ``labeller`` which autograd nodes each of its calls created."""
+    grad_enabled = torch.is_grad_enabled
+
+    def labelled(*args, **kwargs):
+        if not grad_enabled():
+            return call(*args, **kwargs)
+        first = _next_node()
+        output = call(*args, **kwargs)
+        labeller(index, output, first)
+        return output
+
+    return labelled
 
 
 _MISSING = object()

@@ -1,0 +1,185 @@
+"""Where a training step's ops are counted (``training``): one block of counter rows per phase,
+the module of the autograd node being evaluated (backward), the module owning the parameter an
+optimizer op updates (optimizer)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+from torch.utils._pytree import tree_flatten
+
+from spikeprof.profiler.counters import Counters
+from spikeprof.profiler.dispatch import CountingMode
+from spikeprof.profiler.records import SynapticRecord
+from spikeprof.profiler.rules import run as _run
+
+PHASES = ("online_forward", "target_forward", "loss", "backward", "optimizer")
+_current_node = torch._C._current_autograd_node
+
+
+def _tensors(value) -> list[torch.Tensor]:
+    return [t for t in tree_flatten(value)[0] if isinstance(t, torch.Tensor)]
+
+
+class PhasedCounters(Counters):
+    """``Counters`` with one block of rows per phase: ``add_*`` take a module index (or the outside
+    index) and count into that module's row of the current phase's block (``set_phase``)."""
+
+    def __init__(self, row_of: Sequence[int], rows_per_phase: int, modules: Sequence[object], outside):
+        super().__init__(len(PHASES) * rows_per_phase, outside, modules=list(modules) * len(PHASES))
+        self._blocks = [[p * rows_per_phase + r for r in row_of] for p in range(len(PHASES))]
+        self.rows = self._blocks[0]
+
+    def set_phase(self, phase: int) -> None:
+        self.rows = self._blocks[phase]
+
+    def add_other(self, layer: int, column: str, adds: int, mults: int) -> None:
+        super().add_other(self.rows[layer], column, adds, mults)
+
+    def add_synaptic(self, layer: int, record: SynapticRecord, bias_bytes: int = 0) -> None:
+        super().add_synaptic(self.rows[layer], record, bias_bytes)
+
+    def add_spikes(self, layer: int, t: int, spikes: torch.Tensor, steps: int = 1) -> None:
+        super().add_spikes(self.rows[layer], t, spikes, steps)
+
+
+def _storage(t: torch.Tensor) -> int | None:
+    return t.untyped_storage().data_ptr() if t.numel() else None
+
+
+class OwnerMap:
+    """Which module (index) owns a tensor in the optimizer phase, by storage: its parameters, their
+    gradients, the optimizer's state, and the tensors ops derive from those (``adopt``). Storage
+    addresses are reused after a tensor is freed; a derived tensor is re-adopted by each op."""
+
+    def __init__(self, modules: Sequence[nn.Module], optimizer: torch.optim.Optimizer | None):
+        self._params: dict[int, tuple[nn.Parameter, int]] = {}
+        for index, module in enumerate(modules):
+            for p in module._parameters.values():
+                if p is not None and p.numel():
+                    self._params.setdefault(_storage(p), (p, index))
+        self.optimizer = optimizer
+        self._by_storage: dict[int, int] = {}
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Re-read the gradients and the optimizer's state (created lazily by its first step)."""
+        known = self._by_storage
+        for key, (p, index) in self._params.items():
+            known[key] = index
+            if p.grad is not None and p.grad.numel():
+                known[_storage(p.grad)] = index
+        if self.optimizer is not None:
+            for p, state in self.optimizer.state.items():
+                owner = self._params.get(_storage(p)) if isinstance(p, torch.Tensor) and p.numel() else None
+                if owner is None:
+                    continue
+                for value in state.values():
+                    if isinstance(value, torch.Tensor) and value.numel():
+                        known[_storage(value)] = owner[1]
+
+    def _find(self, tensors: Sequence[torch.Tensor]) -> int | None:
+        known = self._by_storage
+        for t in tensors:
+            key = _storage(t)
+            if key in known:
+                return known[key]
+        return None
+
+    def owner(self, args: tuple, default: int) -> int:
+        """Owner of the first known tensor in ``args`` (re-reading the state once), else ``default``."""
+        tensors = _tensors(args)
+        found = self._find(tensors)
+        if found is None and tensors:
+            self.refresh()
+            found = self._find(tensors)
+        return default if found is None else found
+
+    def entries(self, args: tuple, n: int, default: int) -> list[int]:
+        """Owner of each of the ``n`` entries of a ``_foreach_*`` op's tensor lists."""
+        lists = [a for a in args if isinstance(a, (list, tuple)) and len(a) == n]
+        owners = [self._find([a[i] for a in lists if isinstance(a[i], torch.Tensor)]) for i in range(n)]
+        if None in owners:
+            self.refresh()
+            owners = [self._find([a[i] for a in lists if isinstance(a[i], torch.Tensor)]) for i in range(n)]
+        return [default if o is None else o for o in owners]
+
+    def adopt(self, args: tuple, out, owner: int, outside: int) -> None:
+        """The output and the arguments of an op attributed to ``owner`` belong to it too (foreach
+        ops: entry by entry)."""
+        lists = [a for a in (*args, out) if isinstance(a, (list, tuple)) and _tensors(a)]
+        known = self._by_storage
+        if lists:
+            n = len(lists[0])
+            for i, o in enumerate(self.entries(tuple(lists), n, outside)):
+                if o != outside:
+                    for a in lists:
+                        if len(a) == n and (key := _storage(a[i])) is not None:
+                            known.setdefault(key, o)
+            return
+        if owner == outside:
+            return
+        for t in _tensors((args, out)):
+            key = _storage(t)
+            if key is not None:
+                known.setdefault(key, owner)
+
+
+class TrainingMode(CountingMode):
+    """``CountingMode`` for a training step: ops outside every module are counted too, on the row of
+    the autograd node's module (backward), of the owner of the tensors (``owners``: optimizer), or
+    on ``outside``. Paused (nothing counted) outside every phase."""
+
+    def __init__(self, *args, outside: int, labels: dict, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.outside_index = outside
+        self.labels = labels
+        self.owners: OwnerMap | None = None
+        self.paused = True
+
+    def element_owners(self, args: tuple, n: int, layer: int) -> list[int]:
+        if self.owners is None or self._stack:
+            return [layer] * n
+        return self.owners.entries(args, n, layer)
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        handler = self._handlers.get(func)
+        if handler is _run or self.paused:
+            return func(*args, **kwargs) if kwargs else func(*args)
+        stack, owners = self._stack, None
+        if stack:
+            layer = stack[-1]
+        else:
+            node = _current_node()
+            if node is not None:
+                layer = self.labels.get(node, self.outside_index)
+            elif self.owners is not None:
+                owners = self.owners
+                layer = owners.owner(args, self.outside_index)
+            else:
+                layer = self.outside_index
+        if handler is None:
+            handler = self._handlers[func] = self._resolve(func)
+        out = handler(func, args, kwargs or {}, layer)
+        if owners is not None:
+            owners.adopt(args, out, layer, self.outside_index)
+        return out
+
+
+def label_nodes(labels: dict, index: int, output, first: int) -> None:
+    """Label with ``index`` the autograd nodes a call of module ``index`` created: those reachable
+    from its ``output`` with sequence numbers ``>= first`` (made after its entry), unless an inner
+    module (which returned first) labelled them already."""
+    seen = set()
+    todo = [t.grad_fn for t in _tensors(output) if t.grad_fn is not None]
+    while todo:
+        node = todo.pop()
+        if node in seen:
+            continue
+        seen.add(node)
+        if node._sequence_nr() < first:
+            continue
+        labels.setdefault(node, index)
+        todo.extend(child for child, _ in node.next_functions if child is not None)
