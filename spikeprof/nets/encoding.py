@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import ctypes
+
 import torch
 from torch import nn
+
+from spikeprof.nets import native
 
 
 class BernoulliRateEncoder(nn.Module):
@@ -50,7 +54,6 @@ class BernoulliRateEncoder(nn.Module):
         # Spike iff a uniform 32-bit integer r (signed) is below x * (2^32 - 1) / 255 - 2^31:
         # P = x / 255 * (1 - 2^-32), finer than a float32 uniform's 2^-24 grid, from half the
         # random draws (two 32-bit samples per 64-bit draw): about twice as fast as torch.rand.
-        threshold = (image.to(torch.int64) * _UINT8_STEP - 2**31).to(torch.int32)
         count = self.num_steps * image.numel()
         gen = self.generator
         device = gen.device if gen is not None else image.device
@@ -58,6 +61,13 @@ class BernoulliRateEncoder(nn.Module):
         bits.random_(-(2**63), 2**63 - 1, generator=gen)
         draws = bits.view(torch.int32)[:count].view(self.num_steps, *image.shape).to(image.device)
         spikes = torch.empty(draws.shape, dtype=torch.float32, device=image.device)
+        lib = native.lib() if image.device.type == "cpu" else None
+        if lib is not None:  # the comparison below in one pass, without the int64 / bool temporaries
+            image = image.contiguous()
+            lib.rate_encode_u8(self.num_steps, image.numel(), ctypes.c_void_p(image.data_ptr()),
+                               ctypes.c_void_p(draws.data_ptr()), ctypes.c_void_p(spikes.data_ptr()))
+            return spikes.flatten(0, 1)
+        threshold = (image.to(torch.int64) * _UINT8_STEP - 2**31).to(torch.int32)
         return torch.lt(draws, threshold, out=spikes).flatten(0, 1)
 
     def _encode_intensity(self, intensity: torch.Tensor) -> torch.Tensor:

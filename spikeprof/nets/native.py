@@ -1,0 +1,270 @@
+"""A small C kernel for TTSA's attention map, compiled on first use (``cc``), loaded with ctypes.
+
+``lib()`` returns the loaded library, or None when there is no C compiler, the build fails, or
+``SPIKEPROF_NATIVE=0``; callers then take the pure-PyTorch reference path. The shared object
+is cached in ``$XDG_CACHE_HOME/spikeprof`` (else ``~/.cache/spikeprof``) under a name that hashes
+the source, the compiler's version, the flags and the CPU, so a build is made once per machine
+(about 0.5 s) and a cached ``-march=native`` build never runs on another CPU. ctypes releases
+the GIL during a call, so several threads can run kernels on disjoint batch-heads at once.
+
+The kernels (the C source below) run TTSA's ``BSN(Q K^T) V`` for one batch-head at a time, all T
+steps of it, with the attention map's membrane ``[Nk, Nq]`` (219 KB at the paper preset) kept in
+the core's cache instead of streaming a ``[B*H, Nq, Nk]`` map through memory several times per
+step. Forward, bit for bit the reference path's numbers:
+
+* ``Q K^T``: Q and K are ternary spikes, so every product and partial sum is a small integer,
+  exact in float32 in any order;
+* the membrane: ``fmaf(mem, beta, score)`` (PyTorch's ``add(alpha=beta)`` is one fused
+  multiply-add on this path), then ``- threshold`` where the last step fired, then ``> threshold``;
+* ``S V``: each output sums its selected V rows in key order, one rounding per term, as MKL's
+  ``bmm`` does for these shapes (tests compare bit for bit).
+
+Backward recomputes the membrane trace ``[T, Nk, Nq]`` of one batch-head (1.1 MB at the paper
+preset) from Q and K, then runs the reverse-time recurrence of ``lif_kernels`` (arctangent
+surrogate, ``beta`` carried back) and the three product gradients; equal to autograd's to float
+rounding (the sums run in another order).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import subprocess
+import tempfile
+from pathlib import Path
+
+SOURCE = r"""
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+#ifdef __AVX512F__
+#include <immintrin.h>
+#endif
+
+/* Layouts (float32, contiguous; Nqp = queries padded with zeros to a multiple of L; D = 4):
+   forward: qT, outT [T][BH][D][Nqp]; k, v [T][BH][Nk][D]. One block = L queries of one
+   batch-head; its membrane [Nk][L] stays in L1 over the T steps. */
+#define L 16
+#define D 4
+
+#ifdef __AVX512F__
+typedef __m512 vec;
+typedef __mmask16 mask;
+#define LOAD(p) _mm512_loadu_ps(p)
+#define STORE(p, x) _mm512_storeu_ps(p, x)
+#define SET1(x) _mm512_set1_ps(x)
+#define ZERO() _mm512_setzero_ps()
+#define MUL(a, b) _mm512_mul_ps(a, b)
+#define ADD(a, b) _mm512_add_ps(a, b)
+#define SUB(a, b) _mm512_sub_ps(a, b)
+#define DIV(a, b) _mm512_div_ps(a, b)
+#define FMA(a, b, c) _mm512_fmadd_ps(a, b, c)
+#define GT(a, b) _mm512_cmp_ps_mask(a, b, _CMP_GT_OQ)
+#define MASK_ADD(a, m, b) _mm512_mask_add_ps(a, m, a, b)
+#define MASK_SUB(a, m, b) _mm512_mask_sub_ps(a, m, a, b)
+#define HSUM(a) _mm512_reduce_add_ps(a)
+/* 1 / x: 14-bit estimate and one Newton step (a gradient: float rounding suffices) */
+static inline vec RCP(vec x) {
+    vec r = _mm512_rcp14_ps(x);
+    return _mm512_mul_ps(r, _mm512_fnmadd_ps(x, r, _mm512_set1_ps(2.0f)));
+}
+#else /* portable: one lane at a time, the same operations */
+typedef struct { float x[L]; } vec;
+typedef struct { unsigned char x[L]; } mask;
+#define LANES(expr) ({ vec r_; for (int l_ = 0; l_ < L; l_++) r_.x[l_] = (expr); r_; })
+static inline vec LOAD(const float *p) { vec r; memcpy(r.x, p, sizeof r.x); return r; }
+static inline void STORE(float *p, vec a) { memcpy(p, a.x, sizeof a.x); }
+static inline vec SET1(float s) { vec r; for (int l = 0; l < L; l++) r.x[l] = s; return r; }
+#define ZERO() SET1(0.0f)
+#define MUL(a, b) LANES((a).x[l_] * (b).x[l_])
+#define ADD(a, b) LANES((a).x[l_] + (b).x[l_])
+#define SUB(a, b) LANES((a).x[l_] - (b).x[l_])
+#define DIV(a, b) LANES((a).x[l_] / (b).x[l_])
+#define FMA(a, b, c) LANES(fmaf((a).x[l_], (b).x[l_], (c).x[l_]))
+static inline mask GT(vec a, vec b) {
+    mask m;
+    for (int l = 0; l < L; l++) m.x[l] = a.x[l] > b.x[l];
+    return m;
+}
+#define MASK_ADD(a, m, b) LANES((m).x[l_] ? (a).x[l_] + (b).x[l_] : (a).x[l_])
+#define MASK_SUB(a, m, b) LANES((m).x[l_] ? (a).x[l_] - (b).x[l_] : (a).x[l_])
+static inline float HSUM(vec a) { float s = 0.0f; for (int l = 0; l < L; l++) s += a.x[l]; return s; }
+#define RCP(a) LANES(1.0f / (a).x[l_])
+#endif
+
+/* Bernoulli rate code of a uint8 image: out[t][e] = draws[t][e] < x[e] * (2^32 - 1) / 255 - 2^31
+   (the threshold exact in int64, then int32), as 0.0 / 1.0; t < T, e < n. */
+void rate_encode_u8(int T, long n, const unsigned char *x, const int *draws, float *out) {
+    for (int t = 0; t < T; t++) {
+        const int *dt = draws + (size_t)t * n;
+        float *ot = out + (size_t)t * n;
+        for (long e = 0; e < n; e++) {
+            const int th = (int)((long long)x[e] * 16843009LL - 2147483648LL);
+            ot[e] = dt[e] < th ? 1.0f : 0.0f;
+        }
+    }
+}
+
+/* score of key j for the block's queries (q: D vectors), scaled if asked; exact for ternary Q, K */
+static inline vec score(const vec *q, const float *kj, int use_scale, vec sc) {
+    vec s = MUL(q[0], SET1(kj[0]));
+    for (int d = 1; d < D; d++) s = FMA(q[d], SET1(kj[d]), s);
+    return use_scale ? MUL(s, sc) : s;
+}
+
+/* the attention-map neuron: step t's membrane from step t-1's (first: the score itself) */
+static inline vec membrane(int first, vec prev, vec s, vec beta, vec th) {
+    if (first) return s;
+    vec x = FMA(prev, beta, s);
+    return MASK_SUB(x, GT(prev, th), th);
+}
+
+/* out = per step BSN(Q K^T (* scale)) V for batch-heads b0 <= b < b1; work: Nk*L floats */
+void ttsa_forward(int T, int BH, int Nqp, int Nk, const float *qT, const float *k, const float *v,
+                  float beta_, float th_, float scale, int use_scale, float *outT, float *work,
+                  int b0, int b1) {
+    const vec beta = SET1(beta_), th = SET1(th_), sc = SET1(scale);
+    for (int b = b0; b < b1; b++)
+        for (int i = 0; i < Nqp; i += L)
+            for (int t = 0; t < T; t++) {
+                const size_t tb = (size_t)t * BH + b;
+                const float *kb = k + tb * Nk * D, *vb = v + tb * Nk * D;
+                vec q[D], a[D];
+                for (int d = 0; d < D; d++) {
+                    q[d] = LOAD(qT + (tb * D + d) * Nqp + i);
+                    a[d] = ZERO();
+                }
+                for (int j = 0; j < Nk; j++) {
+                    float *mj = work + (size_t)j * L;
+                    vec s = score(q, kb + j * D, use_scale, sc);
+                    vec m = membrane(t == 0, t ? LOAD(mj) : ZERO(), s, beta, th);
+                    STORE(mj, m);
+                    mask spk = GT(m, th);
+                    for (int d = 0; d < D; d++) a[d] = MASK_ADD(a[d], spk, SET1(vb[j * D + d]));
+                }
+                for (int d = 0; d < D; d++) STORE(outT + (tb * D + d) * Nqp + i, a[d]);
+            }
+}
+
+/* gradients of ttsa_forward for batch-heads b0 <= b < b1, vectorised over keys (L per block, Nkp
+   = keys padded with zero keys and values): q, go = dL/dout, gq [T][BH][Nq][D]; kT, vT, gkT, gvT
+   [T][BH][D][Nkp]. Surrogate (alpha/2) / (1 + (pi/2 alpha (m - th))^2); work: (T+1)*Nkp*Nq +
+   Nq*D*L floats. The membrane trace is recomputed as ttsa_forward computes it, bit for bit. */
+void ttsa_backward(int T, int BH, int Nq, int Nkp, const float *q, const float *kT, const float *vT,
+                   const float *go, float beta_, float th_, float scale, int use_scale, float alpha,
+                   float *gq, float *gkT, float *gvT, float *work, int b0, int b1) {
+    const size_t block = (size_t)Nq * L, nb = Nkp / L;
+    float *trace = work, *g = trace + T * nb * block, *gqacc = g + nb * block;
+    const float cf = (float)(M_PI / 2.0 * alpha);
+    const vec beta = SET1(beta_), th = SET1(th_), sc = SET1(scale), c = SET1(cf * cf);
+    const vec half = SET1(alpha / 2.0f), one = SET1(1.0f);
+    for (int b = b0; b < b1; b++) {
+        for (int t = 0; t < T; t++)
+            for (size_t jb = 0; jb < nb; jb++) {
+                const size_t tb = (size_t)t * BH + b;
+                vec kv[D];
+                for (int d = 0; d < D; d++) kv[d] = LOAD(kT + (tb * D + d) * Nkp + jb * L);
+                float *m = trace + (t * nb + jb) * block;
+                for (int i = 0; i < Nq; i++) {
+                    const float *qi = q + (tb * Nq + i) * D;
+                    vec s = MUL(SET1(qi[0]), kv[0]);
+                    for (int d = 1; d < D; d++) s = FMA(SET1(qi[d]), kv[d], s);
+                    if (use_scale) s = MUL(s, sc);
+                    vec prev = t ? LOAD(m - nb * block + i * L) : ZERO();
+                    STORE(m + i * L, membrane(t == 0, prev, s, beta, th));
+                }
+            }
+        for (int t = T - 1; t >= 0; t--) {
+            const size_t tb = (size_t)t * BH + b;
+            memset(gqacc, 0, sizeof(float) * Nq * D * L);
+            for (size_t jb = 0; jb < nb; jb++) {
+                vec kv[D], vv[D], gk[D], gv[D];
+                for (int d = 0; d < D; d++) {
+                    kv[d] = LOAD(kT + (tb * D + d) * Nkp + jb * L);
+                    vv[d] = LOAD(vT + (tb * D + d) * Nkp + jb * L);
+                    gk[d] = gv[d] = ZERO();
+                }
+                const float *m = trace + (t * nb + jb) * block;
+                float *gb = g + jb * block;
+                for (int i = 0; i < Nq; i++) {
+                    const float *goi = go + (tb * Nq + i) * D, *qi = q + (tb * Nq + i) * D;
+                    vec mi = LOAD(m + i * L), gs = MUL(SET1(goi[0]), vv[0]);
+                    for (int d = 1; d < D; d++) gs = FMA(SET1(goi[d]), vv[d], gs);
+                    vec x = SUB(mi, th);
+                    vec gm = MUL(gs, MUL(half, RCP(FMA(MUL(x, x), c, one))));
+                    if (t < T - 1) gm = FMA(LOAD(gb + i * L), beta, gm);
+                    STORE(gb + i * L, gm);
+                    if (use_scale) gm = MUL(gm, sc);
+                    mask spk = GT(mi, th);
+                    float *acc = gqacc + (size_t)i * D * L;
+                    for (int d = 0; d < D; d++) {
+                        gk[d] = FMA(gm, SET1(qi[d]), gk[d]);
+                        gv[d] = MASK_ADD(gv[d], spk, SET1(goi[d]));
+                        STORE(acc + d * L, FMA(gm, kv[d], LOAD(acc + d * L)));
+                    }
+                }
+                for (int d = 0; d < D; d++) {
+                    STORE(gkT + (tb * D + d) * Nkp + jb * L, gk[d]);
+                    STORE(gvT + (tb * D + d) * Nkp + jb * L, gv[d]);
+                }
+            }
+            for (int id = 0; id < Nq * D; id++) gq[tb * Nq * D + id] = HSUM(LOAD(gqacc + (size_t)id * L));
+        }
+    }
+}
+"""
+
+_FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-shared", "-fPIC")
+_LIB: ctypes.CDLL | None = None
+_TRIED = False
+
+
+def _cpu_tag() -> str:
+    try:
+        with open("/proc/cpuinfo") as handle:
+            for line in handle:
+                if line.startswith(("flags", "Features", "model name")):
+                    return line
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _build(cc: str, target: Path) -> None:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+        src, so = Path(tmp) / "kernel.c", Path(tmp) / "kernel.so"
+        src.write_text(SOURCE)
+        command = [cc, *_FLAGS, "-o", str(so), str(src), "-lm"]
+        subprocess.run(command, check=True, capture_output=True, timeout=120)
+        os.replace(so, target)  # atomic: a concurrent build leaves one whole file
+
+
+def lib() -> ctypes.CDLL | None:
+    """The compiled kernels (built and cached on first call), or None where they cannot be built."""
+    global _LIB, _TRIED
+    if _TRIED:
+        return _LIB
+    _TRIED = True
+    if os.environ.get("SPIKEPROF_NATIVE", "1") == "0":
+        return None
+    cc = os.environ.get("CC", "cc")
+    try:
+        version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+        key = hashlib.sha256("\0".join((SOURCE, version, *_FLAGS, _cpu_tag())).encode()).hexdigest()[:16]
+        cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "spikeprof"
+        target = cache / f"ttsa-{key}.so"
+        if not target.is_file():
+            _build(cc, target)
+        loaded = ctypes.CDLL(str(target))
+    except (OSError, subprocess.SubprocessError):
+        return None
+    i, f, p = ctypes.c_int, ctypes.c_float, ctypes.c_void_p
+    loaded.ttsa_forward.argtypes = [i] * 4 + [p] * 3 + [f, f, f, i, p, p, i, i]
+    loaded.ttsa_backward.argtypes = [i] * 4 + [p] * 4 + [f, f, f, i, f, p, p, p, p, i, i]
+    loaded.rate_encode_u8.argtypes = [i, ctypes.c_long, p, p, p]
+    loaded.ttsa_forward.restype = loaded.ttsa_backward.restype = loaded.rate_encode_u8.restype = None
+    _LIB = loaded
+    return _LIB
