@@ -7,7 +7,8 @@ a hard target copy every ``target_network_frequency`` environment steps, Adam. A
 time limit does (its stored ``next_obs`` is the true final observation, not the next episode's first).
 
 :func:`train` is the loop on one screen; each step it calls is a small function below it:
-:func:`act`, :func:`learn`, :func:`record_step`, :func:`evaluate`, :func:`save_checkpoint`.
+:func:`act`, :func:`learn`, :func:`record_step`, :func:`evaluate`, :func:`save_checkpoint`. One
+gradient update is :func:`update_step`, the same code the training-step profile runs.
 Hyperparameters: :mod:`spikeprof.rl.config`; the run folder: :mod:`spikeprof.rl.run_folder`;
 checkpoints and ``--resume``: :mod:`spikeprof.rl.snapshot`.
 
@@ -20,6 +21,7 @@ same run.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from collections.abc import Callable
@@ -41,7 +43,16 @@ from spikeprof.rl.training_console import Interrupted, ProgressBar, StopFlag
 from spikeprof.rl.vector_env import final_observations, make_vector_env, reset_seeds
 from spikeprof.sim.actions import NUM_ACTIONS
 
-__all__ = ["Interrupted", "batch_to_torch", "dqn_loss", "td_target", "train"]
+__all__ = ["Interrupted", "batch_to_torch", "dqn_loss", "td_target", "train", "update_step"]
+
+Phase = Callable[[str], contextlib.AbstractContextManager]
+"""``phase(name)``: a context around each part of an update, named as the profiler's phases
+(``online_forward``, ``target_forward``, ``loss``, ``backward``, ``optimizer``); training passes none."""
+
+
+def no_phase(name: str) -> contextlib.AbstractContextManager:
+    """The phase of a plain training update: nothing."""
+    return contextlib.nullcontext()
 
 
 def td_target(target_net: nn.Module, rewards: torch.Tensor, next_obs: dict[str, torch.Tensor],
@@ -52,11 +63,34 @@ def td_target(target_net: nn.Module, rewards: torch.Tensor, next_obs: dict[str, 
         return rewards + gamma * next_max * (~terminated).to(next_max.dtype)
 
 
-def dqn_loss(q_net: nn.Module, target_net: nn.Module, batch: dict[str, Any], gamma: float) -> torch.Tensor:
-    """Huber (smooth L1, delta 1) loss between ``Q(s, a)`` and the TD target, mean over the batch."""
-    target = td_target(target_net, batch["rewards"], batch["next_obs"], batch["terminated"], gamma)
-    q_taken = q_net(batch["obs"]).gather(1, batch["actions"].unsqueeze(1)).squeeze(1)
-    return F.smooth_l1_loss(q_taken, target)
+def dqn_loss(q_net: nn.Module, target_net: nn.Module, batch: dict[str, Any], gamma: float,
+             phase: Phase = no_phase) -> torch.Tensor:
+    """Huber (smooth L1, delta 1) loss between ``Q(s, a)`` and the TD target, mean over the batch.
+
+    ``phase`` marks the TD target (``target_forward``, its arithmetic included), the online
+    forward and the loss (see :func:`update_step`)."""
+    with phase("target_forward"):
+        target = td_target(target_net, batch["rewards"], batch["next_obs"], batch["terminated"], gamma)
+    with phase("online_forward"):
+        q_values = q_net(batch["obs"])
+    with phase("loss"):
+        q_taken = q_values.gather(1, batch["actions"].unsqueeze(1)).squeeze(1)
+        return F.smooth_l1_loss(q_taken, target)
+
+
+def update_step(q_net: nn.Module, target_net: nn.Module, optimizer: torch.optim.Optimizer,
+                batch: dict[str, Any], gamma: float, phase: Phase = no_phase) -> torch.Tensor:
+    """One DQN gradient update on ``batch`` (tensors, see :func:`batch_to_torch`): the loss of
+    :func:`dqn_loss`, gradients cleared (set to None), backward, one optimizer step. Returns the
+    loss (before the step). The one update of :func:`learn` and of the training-step profile
+    (``spikeprof.reporting.training_step``), whose profiler's ``phase`` marks each part."""
+    loss = dqn_loss(q_net, target_net, batch, gamma, phase)
+    optimizer.zero_grad(set_to_none=True)
+    with phase("backward"):
+        loss.backward()
+    with phase("optimizer"):
+        optimizer.step()
+    return loss
 
 
 def batch_to_torch(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
@@ -175,10 +209,7 @@ def learn(learner: Learner, state: LoopState, cfg: DQNConfig) -> None:
         return
     for _ in range(new_step // cfg.train_frequency - step // cfg.train_frequency):
         batch = batch_to_torch(learner.rb.sample(cfg.batch_size), learner.device)
-        loss = dqn_loss(learner.q_net, learner.target_net, batch, cfg.gamma)
-        learner.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        learner.optimizer.step()
+        loss = update_step(learner.q_net, learner.target_net, learner.optimizer, batch, cfg.gamma)
         state.loss_sum += loss.detach()
         state.loss_count += 1
         state.counters.updates += 1
