@@ -57,17 +57,13 @@ class BernoulliRateEncoder(nn.Module):
         count = self.num_steps * image.numel()
         gen = self.generator
         device = gen.device if gen is not None else image.device
+        if device.type == "cpu" and image.device.type == "cpu" and native_rng_ok():
+            return _encode_native(image, self.num_steps, gen or torch.default_generator)
         bits = torch.empty((count + 1) // 2, dtype=torch.int64, device=device)
         bits.random_(-(2**63), 2**63 - 1, generator=gen)
         draws = bits.view(torch.int32)[:count].view(self.num_steps, *image.shape).to(image.device)
-        spikes = torch.empty(draws.shape, dtype=torch.float32, device=image.device)
-        lib = native.lib() if image.device.type == "cpu" else None
-        if lib is not None:  # the comparison below in one pass, without the int64 / bool temporaries
-            image = image.contiguous()
-            lib.rate_encode_u8(self.num_steps, image.numel(), ctypes.c_void_p(image.data_ptr()),
-                               ctypes.c_void_p(draws.data_ptr()), ctypes.c_void_p(spikes.data_ptr()))
-            return spikes.flatten(0, 1)
         threshold = (image.to(torch.int64) * _UINT8_STEP - 2**31).to(torch.int32)
+        spikes = torch.empty(draws.shape, dtype=torch.float32, device=image.device)
         return torch.lt(draws, threshold, out=spikes).flatten(0, 1)
 
     def _encode_intensity(self, intensity: torch.Tensor) -> torch.Tensor:
@@ -80,6 +76,49 @@ class BernoulliRateEncoder(nn.Module):
 
 
 _UINT8_STEP = 16843009  # (2**32 - 1) / 255, exactly
+
+# Offsets in a CPU generator's state (``Generator.get_state()``): its mt19937 words, ``left``, ``next``.
+_LEFT, _NEXT, _WORDS = slice(8, 12), slice(16, 24), slice(24, 24 + 624 * 8)
+_RNG_OK: bool | None = None
+
+
+def _encode_native(image: torch.Tensor, steps: int, gen: torch.Generator) -> torch.Tensor:
+    """``_encode_uint8`` in one C pass (``native.rate_encode_u8``): draws the same mt19937 numbers as
+    ``random_`` and leaves ``gen`` where ``random_`` leaves it."""
+    state = gen.get_state()
+    words = state[_WORDS].view(torch.int64).to(torch.int32)  # the state's uint32 words, stored as uint64
+    left = state[_LEFT].view(torch.int32).clone()
+    nxt = state[_NEXT].view(torch.int64).clone()
+    image = image.contiguous()
+    spikes = torch.empty((steps, *image.shape), dtype=torch.float32)
+    native.lib().rate_encode_u8(steps, image.numel(), *(ctypes.c_void_p(t.data_ptr()) for t in
+                                                        (image, words, left, nxt, spikes)))
+    state[_WORDS].view(torch.int64).copy_(words.to(torch.int64) & 0xFFFFFFFF)
+    state[_LEFT].view(torch.int32).copy_(left)
+    state[_NEXT].view(torch.int64).copy_(nxt)
+    gen.set_state(state)
+    return spikes.flatten(0, 1)
+
+
+def native_rng_ok() -> bool:
+    """Whether the C encoder is built and reproduces torch's draws (checked once, on a private
+    generator: spikes and the generator's next draws, against ``random_``)."""
+    global _RNG_OK
+    if _RNG_OK is None:
+        _RNG_OK = False
+        if native.lib() is not None:
+            image = torch.arange(256, dtype=torch.uint8).repeat(13)[:3001]  # odd: half an int64 left over
+            mine, theirs = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
+            for _ in range(3):  # 3 x 15,005 draws: several twists of the 624-word state
+                got = _encode_native(image, 5, mine)
+                bits = torch.empty((5 * 3001 + 1) // 2, dtype=torch.int64).random_(-(2**63), 2**63 - 1,
+                                                                                 generator=theirs)
+                threshold = (image.to(torch.int64) * _UINT8_STEP - 2**31).to(torch.int32)
+                want = torch.lt(bits.view(torch.int32)[: 5 * 3001].view(5, 3001), threshold).float()
+                if not torch.equal(got, want.flatten(0, 1)):
+                    return False
+            _RNG_OK = torch.equal(mine.get_state(), theirs.get_state())
+    return _RNG_OK and native.lib() is not None
 
 
 def seed_encoders(model: nn.Module, seed: int | None) -> int:

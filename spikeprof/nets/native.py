@@ -1,16 +1,17 @@
-"""A small C kernel for TTSA's attention map, compiled on first use (``cc``), loaded with ctypes.
+"""Small C kernels, compiled on first use (``cc``) and loaded with ctypes: TTSA's attention map and
+the Bernoulli rate encoder.
 
 ``lib()`` returns the loaded library, or None when there is no C compiler, the build fails, or
-``SPIKEPROF_NATIVE=0``; callers then take the pure-PyTorch reference path. The shared object
+``SPIKEPROF_NATIVE=0``; callers then take their pure-PyTorch reference paths. The shared object
 is cached in ``$XDG_CACHE_HOME/spikeprof`` (else ``~/.cache/spikeprof``) under a name that hashes
 the source, the compiler's version, the flags and the CPU, so a build is made once per machine
 (about 0.5 s) and a cached ``-march=native`` build never runs on another CPU. ctypes releases
 the GIL during a call, so several threads can run kernels on disjoint batch-heads at once.
 
-The kernels (the C source below) run TTSA's ``BSN(Q K^T) V`` for one batch-head at a time, all T
-steps of it, with the attention map's membrane ``[Nk, Nq]`` (219 KB at the paper preset) kept in
-the core's cache instead of streaming a ``[B*H, Nq, Nk]`` map through memory several times per
-step. Forward, bit for bit the reference path's numbers:
+``ttsa_forward`` runs TTSA's ``BSN(Q K^T) V`` for a block of 16 queries of one batch-head at a
+time, all T steps of it, with the attention map's membrane ``[Nk, 16]`` kept in the core's L1
+cache instead of streaming a ``[B*H, Nq, Nk]`` map through memory several times per step. Bit
+for bit the reference path's numbers:
 
 * ``Q K^T``: Q and K are ternary spikes, so every product and partial sum is a small integer,
   exact in float32 in any order;
@@ -19,10 +20,15 @@ step. Forward, bit for bit the reference path's numbers:
 * ``S V``: each output sums its selected V rows in key order, one rounding per term, as MKL's
   ``bmm`` does for these shapes (tests compare bit for bit).
 
-Backward recomputes the membrane trace ``[T, Nk, Nq]`` of one batch-head (1.1 MB at the paper
-preset) from Q and K, then runs the reverse-time recurrence of ``lif_kernels`` (arctangent
-surrogate, ``beta`` carried back) and the three product gradients; equal to autograd's to float
-rounding (the sums run in another order).
+``ttsa_backward`` recomputes the membrane trace of one batch-head (``[T, Nk, Nq]``, 1.1 MB at the
+paper preset) as the forward computes it, then runs the reverse-time recurrence of
+``lif_kernels`` (arctangent surrogate, ``beta`` carried back) and the three product gradients,
+vectorised over keys; equal to autograd's to float rounding (the sums run in another order).
+
+``rate_encode_u8`` draws the encoder's uniform integers from a torch CPU generator's own mt19937
+state (the numbers ``Tensor.random_`` would draw, leaving the generator where it would) and
+compares them with the pixels' thresholds in the same pass (``encoding`` checks it against
+``random_`` once per process before using it).
 """
 
 from __future__ import annotations
@@ -94,15 +100,69 @@ static inline float HSUM(vec a) { float s = 0.0f; for (int l = 0; l < L; l++) s 
 #define RCP(a) LANES(1.0f / (a).x[l_])
 #endif
 
-/* Bernoulli rate code of a uint8 image: out[t][e] = draws[t][e] < x[e] * (2^32 - 1) / 255 - 2^31
-   (the threshold exact in int64, then int32), as 0.0 / 1.0; t < T, e < n. */
-void rate_encode_u8(int T, long n, const unsigned char *x, const int *draws, float *out) {
-    for (int t = 0; t < T; t++) {
-        const int *dt = draws + (size_t)t * n;
-        float *ot = out + (size_t)t * n;
-        for (long e = 0; e < n; e++) {
-            const int th = (int)((long long)x[e] * 16843009LL - 2147483648LL);
-            ot[e] = dt[e] < th ? 1.0f : 0.0f;
+/* Bernoulli rate code of a uint8 image: out[t][e] = 1.0 if draw[t][e] < x[e] * (2^32 - 1) / 255 - 2^31
+   (the threshold exact in int64, then int32), else 0.0; t < T, e < n. The int32 draws are those of
+   torch's Tensor.random_(-2^63, 2^63 - 1) on a CPU generator (its mt19937: state, left, next), two per
+   int64 draw, low word first; mt advances the generator as torch does. */
+typedef struct { unsigned int *state; int *left; unsigned long long *next; } mt;
+
+static void mt_twist(unsigned int *s) {
+    enum { N = 624, M = 397 };
+#define MT_TWIST(u, v) ((((u) & 0x80000000u) | ((v) & 0x7fffffffu)) >> 1 ^ ((v) & 1u ? 0x9908b0dfu : 0u))
+    for (int i = 0; i < N - M; i++) s[i] = s[i + M] ^ MT_TWIST(s[i], s[i + 1]);
+    for (int i = N - M; i < N - 1; i++) s[i] = s[i + M - N] ^ MT_TWIST(s[i], s[i + 1]);
+    s[N - 1] = s[M - 1] ^ MT_TWIST(s[N - 1], s[0]);
+#undef MT_TWIST
+}
+
+/* the next n outputs of the generator into out */
+static void mt_fill(mt g, unsigned int *out, size_t n) {
+    while (n) {
+        if (*g.left == 1) { /* the next output would twist first */
+            mt_twist(g.state);
+            *g.left = 625;
+            *g.next = 0;
+        }
+        size_t k = (size_t)(*g.left - 1) < n ? (size_t)(*g.left - 1) : n;
+        const unsigned int *s = g.state + *g.next;
+        for (size_t i = 0; i < k; i++) {
+            unsigned int y = s[i];
+            y ^= y >> 11;
+            y ^= (y << 7) & 0x9d2c5680u;
+            y ^= (y << 15) & 0xefc60000u;
+            out[i] = y ^ (y >> 18);
+        }
+        *g.next += k;
+        *g.left -= (int)k;
+        out += k;
+        n -= k;
+    }
+}
+
+void rate_encode_u8(int T, long n, const unsigned char *x, unsigned int *state, int *left,
+                    unsigned long long *next, float *out) {
+    enum { CHUNK = 4096 }; /* outputs per batch: an even number */
+    unsigned int raw[CHUNK];
+    const mt g = {state, left, next};
+    const size_t total = (size_t)T * n, draws = (total + 1) / 2 * 2;
+    for (size_t done = 0; done < draws; done += CHUNK) {
+        const size_t k = draws - done < CHUNK ? draws - done : CHUNK;
+        mt_fill(g, raw, k);
+        for (size_t p = 0; p < k; p += 2) { /* one int64 draw: hi = raw[p], lo = raw[p + 1] */
+            const unsigned int hi = raw[p], lo = raw[p + 1];
+            const int rare = (hi & lo) == 0xffffffffu; /* (2^64 - 1) mod (2^64 - 1) = 0 */
+            raw[p] = rare ? 0u : lo;
+            raw[p + 1] = rare ? 0x80000000u : hi ^ 0x80000000u;
+        }
+        const size_t end = done + k < total ? done + k : total;
+        for (size_t e = done; e < end;) { /* pieces that do not cross a step boundary */
+            const size_t at = e % n, len = n - at < end - e ? n - at : end - e;
+            const int *r = (const int *)raw + (e - done);
+            const unsigned char *xs = x + at;
+            float *o = out + e;
+            for (size_t i = 0; i < len; i++)
+                o[i] = r[i] < (int)((long long)xs[i] * 16843009LL - 2147483648LL) ? 1.0f : 0.0f;
+            e += len;
         }
     }
 }
@@ -264,7 +324,7 @@ def lib() -> ctypes.CDLL | None:
     i, f, p = ctypes.c_int, ctypes.c_float, ctypes.c_void_p
     loaded.ttsa_forward.argtypes = [i] * 4 + [p] * 3 + [f, f, f, i, p, p, i, i]
     loaded.ttsa_backward.argtypes = [i] * 4 + [p] * 4 + [f, f, f, i, f, p, p, p, p, i, i]
-    loaded.rate_encode_u8.argtypes = [i, ctypes.c_long, p, p, p]
+    loaded.rate_encode_u8.argtypes = [i, ctypes.c_long, p, p, p, p, p]
     loaded.ttsa_forward.restype = loaded.ttsa_backward.restype = loaded.rate_encode_u8.restype = None
     _LIB = loaded
     return _LIB

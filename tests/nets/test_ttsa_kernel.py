@@ -6,7 +6,7 @@ import pytest
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from spikeprof.nets import native, ttsa_kernel
+from spikeprof.nets import encoding, native, ttsa_kernel
 from spikeprof.nets.attention import SpikingCrossAttention, TernaryTemporalAttention
 from spikeprof.nets.encoding import BernoulliRateEncoder
 from spikeprof.nets.lif_kernels import fused_kernels
@@ -171,15 +171,20 @@ def test_ssa_takes_the_cheap_product_order_with_the_same_output_unless_counted()
 
 
 @pytest.mark.parametrize("shape", [(4, 3, 15, 15), (1, 1, 7, 9)])
-def test_native_rate_encoder_gives_the_reference_spikes_and_leaves_the_same_random_state(shape, monkeypatch):
+@pytest.mark.parametrize("private", [True, False])
+def test_native_rate_encoder_gives_the_reference_spikes_and_leaves_the_same_random_state(shape, private,
+                                                                                         monkeypatch):
+    assert encoding.native_rng_ok()  # else both runs below would take the reference path
     image = torch.randint(0, 256, shape, dtype=torch.uint8, generator=torch.Generator().manual_seed(4))
     image.view(-1)[:2] = torch.tensor([0, 255], dtype=torch.uint8)
     encoder = BernoulliRateEncoder(5)
-    encoder.seed(11)
-    native_spikes, native_next = encoder(image), torch.randint(0, 1 << 30, (3,), generator=encoder.generator)
-    monkeypatch.setattr(native, "_LIB", None)
-    encoder.seed(11)
-    ref_spikes, ref_next = encoder(image), torch.randint(0, 1 << 30, (3,), generator=encoder.generator)
-    assert torch.equal(native_spikes, ref_spikes) and torch.equal(native_next, ref_next)
-    steps = native_spikes.view(5, *shape).flatten(1)
+    runs = []
+    for _ in range(2):
+        encoder.seed(11 if private else None)
+        torch.manual_seed(11)
+        gen = encoder.generator or torch.default_generator
+        runs.append((encoder(image), encoder(image[:1]), torch.randint(0, 1 << 30, (3,), generator=gen)))
+        monkeypatch.setattr(native, "_LIB", None)  # the second run: torch's random_ and lt
+    assert all(torch.equal(a, b) for a, b in zip(*runs, strict=True))
+    steps = runs[0][0].view(5, *shape).flatten(1)
     assert steps[:, 0].sum() == 0 and steps[:, 1].sum() == 5  # P = 0 never fires, P = 1 always
