@@ -1,8 +1,10 @@
-"""Per-frame LiDAR rasterisation time: vectorised numpy vs a straightforward loop, side by side.
+"""Per-frame LiDAR rasterisation time: the C rasteriser, vectorised numpy and a plain loop, side by side.
 
 Scans are real highway-env LiDAR traces (800 rays, 60 m) taken along an always-IDLE episode of
-each scenario under each preset, plus one synthetic worst case (every ray hits at 3 m). Both
+each scenario under each preset, plus one synthetic worst case (every ray hits at 3 m). The
 implementations rasterise the same scans in the same run; their outputs are checked equal.
+``lidar_image`` uses the C rasteriser (``lidar_raster._native``, built with ``cc`` on first use)
+when it can, else the numpy one; the "C ms" column is blank without a compiler.
 
     python benchmarks/bench_lidar.py [--frames N] [--repeats R]
 
@@ -26,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sim"))
 
 from test_lidar_raster import loop_reference  # noqa: E402  (the one plain-loop reference)
 
+from spikeprof.sim import lidar_raster  # noqa: E402
 from spikeprof.sim.envs import make_env  # noqa: E402
 from spikeprof.sim.lidar_raster import LidarGeometry, grid_to_rgb, lidar_image  # noqa: E402
 from spikeprof.sim.presets import PRESETS, SCENARIOS, get_preset  # noqa: E402
@@ -70,7 +73,8 @@ def main() -> None:
     if args.frames < 1 or args.repeats < 1:
         parser.error("--frames and --repeats must be positive")
 
-    print(f"{'preset':7} {'scans':22} {'hit rays':>8} {'vectorised ms':>14} {'loop ms':>9} {'loop/vec':>9}")
+    native = lidar_raster._native()
+    print(f"{'preset':7} {'scans':24} {'hit rays':>8} {'C ms':>7} {'numpy ms':>9} {'loop ms':>9}", "loop/C")
     for preset in PRESETS:
         cases = [(scenario, *collect(scenario, preset, args.frames)) for scenario in SCENARIOS]
         worst = np.ones((800, 2))
@@ -78,14 +82,21 @@ def main() -> None:
         worst[:, 1] = 0.0
         cases.append(("worst case (all hit 3 m)", [(worst, 25.0, 0.3)], cases[0][2]))
         for label, scans, geometry in cases:
-            for scan, speed, heading in scans:  # both implementations agree on these frames
-                assert np.array_equal(
-                    lidar_image(scan, speed, heading, geometry), loop_image(scan, speed, heading, geometry)
-                )
-            vec = time_per_frame(lidar_image, scans, geometry, args.repeats)
+            timed = {}
+            for name, lib in (("C", native), ("numpy", False)):
+                if name == "C" and not native:
+                    continue
+                lidar_raster._LIB = lib
+                for scan, speed, heading in scans:  # every implementation agrees on these frames
+                    want = loop_image(scan, speed, heading, geometry)
+                    assert np.array_equal(lidar_image(scan, speed, heading, geometry), want)
+                timed[name] = time_per_frame(lidar_image, scans, geometry, args.repeats)
+            lidar_raster._LIB = native if native else False
             loop = time_per_frame(loop_image, scans, geometry, args.repeats)
             hits = statistics.mean(int((s[:, 0] < 1).sum()) for s, _, _ in scans)
-            print(f"{preset:7} {label:22} {hits:8.0f} {vec:14.2f} {loop:9.1f} {loop / vec:8.1f}x")
+            c_ms = f"{timed['C']:7.2f}" if "C" in timed else f"{'-':>7}"
+            ratio = f"{loop / timed['C']:6.0f}x" if "C" in timed else f"{'-':>7}"
+            print(f"{preset:7} {label:24} {hits:8.0f} {c_ms} {timed['numpy']:9.2f} {loop:9.1f} {ratio}")
     print(f"(paper preset geometry: {get_preset('paper').lidar_shape}, cpu: {get_preset('cpu').lidar_shape})")
 
 

@@ -31,8 +31,15 @@ normalising, as the authors' code does (their grid array is an integer array).
 
 from __future__ import annotations
 
+import ctypes
+import hashlib
+import os
+import platform
+import subprocess
+import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
@@ -137,22 +144,13 @@ def lidar_grid(scan: np.ndarray, ego_speed: float, heading: float, geometry: Lid
         # Same expression as highway-env's index_to_direction: rays along an axis (e.g. 3 pi / 2)
         # have a cos/sin of +-1e-16 whose sign, and so the cell, depends on the last bit.
         angle = rays * (2.0 * np.pi / n_rays)
-
         k = np.arange(geometry.samples_in_crop)
-        d = distance[:, np.newaxis] + k[np.newaxis, :] * geometry.sample_step  # (hits, K), m
-        z = (DECAY**k)[np.newaxis, :] * value[:, np.newaxis]
-
-        col = _cell_index(d, np.cos(angle)[:, np.newaxis], geometry)
-        row = _cell_index(d, np.sin(angle)[:, np.newaxis], geometry)
-        crop = np.uintp(geometry.crop)
-        # Viewed as unsigned, negative indices become huge: one comparison per axis checks both ends.
-        keep = (col.view(np.uintp) < crop) & (row.view(np.uintp) < crop) & (d <= geometry.max_range + 1e-9)
-        # Points outside the crop go to one spare cell past the end (cheaper than boolean indexing).
-        cells = geometry.crop * geometry.crop
-        flat = np.where(keep, row * geometry.crop + col, cells)
-        buffer = np.zeros(cells + 1, dtype=np.float64)
-        np.maximum.at(buffer, flat.ravel(), z.ravel())
-        grid = buffer[:cells].reshape(geometry.crop, geometry.crop)
+        decay = DECAY**k
+        lib = _native()
+        if lib is not None:
+            _rasterise_native(lib, grid, distance, value, np.cos(angle), np.sin(angle), decay, geometry)
+        else:
+            _rasterise(grid, distance, value, np.cos(angle), np.sin(angle), k, decay, geometry)
 
     grid[ego_footprint_cells(geometry, float(heading))] = ego_speed
     if geometry.integer_grid:
@@ -160,9 +158,106 @@ def lidar_grid(scan: np.ndarray, ego_speed: float, heading: float, geometry: Lid
     return grid
 
 
+def _rasterise(grid, distance, value, cos, sin, k, decay, geometry: LidarGeometry) -> None:
+    """The hit rays' sample points into ``grid`` (each cell keeps the maximum), vectorised numpy."""
+    d = distance[:, np.newaxis] + k[np.newaxis, :] * geometry.sample_step  # (hits, K), m
+    z = decay[np.newaxis, :] * value[:, np.newaxis]
+    col = _cell_index(d, cos[:, np.newaxis], geometry)
+    row = _cell_index(d, sin[:, np.newaxis], geometry)
+    crop = np.uintp(geometry.crop)
+    # Viewed as unsigned, negative indices become huge: one comparison per axis checks both ends.
+    keep = (col.view(np.uintp) < crop) & (row.view(np.uintp) < crop) & (d <= geometry.max_range + 1e-9)
+    # Points outside the crop go to one spare cell past the end (cheaper than boolean indexing).
+    cells = geometry.crop * geometry.crop
+    flat = np.where(keep, row * geometry.crop + col, cells)
+    buffer = np.zeros(cells + 1, dtype=np.float64)
+    np.maximum.at(buffer, flat.ravel(), z.ravel())
+    grid[:] = buffer[:cells].reshape(grid.shape)
+
+
+# The same points in C: per point the same float64 operations in the same order (no contraction into
+# fused multiply-adds), so the same cells and values; about 20x faster on 800 hit rays.
+_SOURCE = r"""
+#include <math.h>
+void lidar_raster(long hits, int K, const double *distance, const double *value, const double *cosv,
+                  const double *sinv, const double *decay, double step, double voxel, int crop,
+                  double limit, double *grid) {
+    const double half = crop / 2.0;
+    int exponent;
+    /* dividing by a power of two and multiplying by its inverse are the same exact operation */
+    const int pow2 = frexp(voxel, &exponent) == 0.5;
+    const double inverse = 1.0 / voxel;
+    for (long h = 0; h < hits; h++)
+        for (int k = 0; k < K; k++) {
+            const double d = distance[h] + (double)k * step;
+            if (!(d <= limit)) break;
+            double c = d * cosv[h], r = d * sinv[h];
+            if (pow2) {
+                c *= inverse;
+                r *= inverse;
+            } else {
+                c /= voxel;
+                r /= voxel;
+            }
+            c += half;
+            r += half;
+            /* floor without a libm call: truncate, then step down for negative non-integers */
+            const long col = (long)c - (c < (double)(long)c), row = (long)r - (r < (double)(long)r);
+            if (col < 0 || col >= crop || row < 0 || row >= crop) continue;
+            const double z = decay[k] * value[h];
+            double *cell = grid + row * crop + col;
+            if (z > *cell) *cell = z;
+        }
+}
+"""
+_LIB: object = None
+
+
+def _native():
+    """The compiled ``lidar_raster`` (built with ``cc`` on first use, cached like
+    ``spikeprof.nets.native``), or None: no compiler, a failed build, or ``SPIKEPROF_NATIVE=0``."""
+    global _LIB
+    if _LIB is None:
+        _LIB = False
+        if os.environ.get("SPIKEPROF_NATIVE", "1") != "0":
+            try:
+                _LIB = _build()
+            except (OSError, subprocess.SubprocessError):
+                pass
+    return _LIB or None
+
+
+def _build():
+    cc = os.environ.get("CC", "cc")
+    flags = ("-O2", "-ffp-contract=off", "-shared", "-fPIC")
+    version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
+    key = hashlib.sha256("\0".join((_SOURCE, version, *flags, platform.machine())).encode()).hexdigest()[:16]
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "spikeprof"
+    target = cache / f"lidar-{key}.so"
+    if not target.is_file():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+            src, so = Path(tmp) / "lidar.c", Path(tmp) / "lidar.so"
+            src.write_text(_SOURCE)
+            subprocess.run([cc, *flags, "-o", str(so), str(src), "-lm"], check=True, capture_output=True,
+                           timeout=120)
+            os.replace(so, target)
+    lib = ctypes.CDLL(str(target))
+    p, d = ctypes.c_void_p, ctypes.c_double
+    lib.lidar_raster.argtypes = [ctypes.c_long, ctypes.c_int, p, p, p, p, p, d, d, ctypes.c_int, d, p]
+    lib.lidar_raster.restype = None
+    return lib
+
+
+def _rasterise_native(lib, grid, distance, value, cos, sin, decay, geometry: LidarGeometry) -> None:
+    arrays = [np.ascontiguousarray(a, dtype=np.float64) for a in (distance, value, cos, sin, decay)]
+    lib.lidar_raster(len(distance), len(decay), *(a.ctypes.data for a in arrays), geometry.sample_step,
+                     geometry.voxel, geometry.crop, geometry.max_range + 1e-9, grid.ctypes.data)
+
+
 def grid_to_rgb(grid: np.ndarray, v_max: float) -> np.ndarray:
     """Map a grid in m/s to uint8 RGB (3, H, W): viridis(grid / v_max), clipped to [0, 1]."""
-    return viridis_lut()[:, colormap_index(grid / v_max)]
+    return np.take(viridis_lut(), colormap_index(grid / v_max), axis=1)  # = lut[:, index], 4x faster
 
 
 def lidar_image(scan: np.ndarray, ego_speed: float, heading: float, geometry: LidarGeometry) -> np.ndarray:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from spikeprof.errors import SpikeprofError
+from spikeprof.sim import lidar_raster
 from spikeprof.sim.lidar_raster import (
     LidarGeometry,
     ego_footprint_cells,
@@ -138,6 +139,16 @@ def test_colormap_equals_matplotlib_viridis():
     np.testing.assert_array_equal(grid_to_rgb(grid, 30.0), expected.transpose(2, 0, 1))
 
 
+@pytest.fixture(params=["native", "numpy"])
+def raster_path(request, monkeypatch):
+    """Run a test on the C rasteriser (skipped without a compiler) and on the numpy one."""
+    if request.param == "numpy":
+        monkeypatch.setattr(lidar_raster, "_LIB", False)
+    elif lidar_raster._native() is None:
+        pytest.skip("no C compiler")
+    return request.param
+
+
 def test_bad_geometry_is_refused():
     with pytest.raises(SpikeprofError, match="voxel must be positive"):
         LidarGeometry(voxel=0.0)
@@ -179,7 +190,7 @@ def loop_reference(scan, ego_speed, heading, g: LidarGeometry) -> np.ndarray:
     "geometry", [PAPER, CPU, LidarGeometry(voxel=0.5, crop=150, integer_grid=False, v_max=16.0)]
 )
 @pytest.mark.parametrize("seed", [0, 1])
-def test_vectorised_equals_plain_loop_reference(geometry, seed):
+def test_vectorised_equals_plain_loop_reference(geometry, seed, raster_path):
     rng = np.random.default_rng(seed)
     scan = empty_scan(800)
     hits = rng.choice(800, size=300, replace=False)
@@ -195,7 +206,7 @@ def test_vectorised_equals_plain_loop_reference(geometry, seed):
 
 
 @pytest.mark.parametrize("geometry", [PAPER, CPU])
-def test_vectorised_equals_reference_when_every_ray_hits_at_the_same_distance(geometry):
+def test_vectorised_equals_reference_when_every_ray_hits_at_the_same_distance(geometry, raster_path):
     # Sample points on exact cell boundaries and rays along the axes: the rounding-sensitive case.
     scan = np.ones((800, 2))
     scan[:, 0], scan[:, 1] = 3.0 / 60.0, 0.0
