@@ -71,8 +71,12 @@ GROUPS: tuple[tuple[str, object], ...] = (
     # norms
     ("native_layer_norm native_group_norm", rules.NormCost(rules.LAYER_NORM)),
     ("_fused_rms_norm", rules.NormCost(ElementCost(NORM, 2, 3))),
-    ("native_batch_norm _native_batch_norm_legit _native_batch_norm_legit_functional", _BATCH_NORM),
-    ("_native_batch_norm_legit_no_training", rules.NormCost(rules.BATCH_NORM_EVAL)),
+    (
+        "native_batch_norm _native_batch_norm_legit _native_batch_norm_legit_functional "
+        "_batch_norm_with_update cudnn_batch_norm miopen_batch_norm",
+        _BATCH_NORM,
+    ),
+    ("_native_batch_norm_legit_no_training _batch_norm_no_update", rules.NormCost(rules.BATCH_NORM_EVAL)),
     # softmax (``_safe_softmax``: SDPA's reference path)
     ("_softmax _safe_softmax _log_softmax", rules.SOFTMAX_COST),
     # mul / div: scale or elementwise, decided per call
@@ -115,7 +119,7 @@ GROUPS: tuple[tuple[str, object], ...] = (
     ("_softmax_backward_data _log_softmax_backward_data", ElementCost(SOFTMAX, 2, 2)),
     ("native_layer_norm_backward native_group_norm_backward", NormCost(ElementCost(NORM, 7, 7))),
     (
-        "native_batch_norm_backward batch_norm_backward cudnn_batch_norm_backward",
+        "native_batch_norm_backward batch_norm_backward cudnn_batch_norm_backward miopen_batch_norm_backward",
         NormCost(ElementCost(NORM, 5, 5), ElementCost(NORM, 3, 3)),
     ),
     ("smooth_l1_loss huber_loss", ElementCost(ELEMENTWISE, 6, 2, basis="in")),

@@ -18,7 +18,7 @@ Rules:
   column when one operand is a scalar (a number or a one-element tensor), else ``elementwise``.
   ``ScaledCost`` (add / sub with ``alpha``, addcmul / addcdiv with ``value``): one more multiply
   per element when that factor is not 1. ``NormCost``: layer/group/batch norm (and their
-  backward ops), eval or train per call from the op's ``training`` / ``train`` argument.
+  backward ops), eval or train per call from the op's ``training`` / ``train`` / ``update`` argument.
 * ``FREE``: no arithmetic (views, copies, casts, creation, random draws, indexing).
 * Backward and optimizer ops (``convolution_backward``, fused attention's backward,
   ``_foreach_*``, ``_fused_adam_``): ``grad_rules``.
@@ -220,7 +220,8 @@ BATCH_NORM_TRAIN = ElementCost(NORM, 4, 3)
 @dataclass(frozen=True)
 class NormCost:
     """A norm op, per input element: ``cost``, or ``eval_cost`` when the op's ``training`` (backward
-    ops: ``train``) argument is False (batch norm with running statistics)."""
+    ops: ``train`` or ``update``) argument is False (batch norm with running statistics); an op
+    without such an argument always costs ``cost``."""
 
     cost: ElementCost
     eval_cost: ElementCost | None = None
@@ -228,7 +229,7 @@ class NormCost:
     def handler(self, ctx: CountContext, func) -> Handler:
         add_other = ctx.counters.add_other
         arg_names = [a.name for a in func._schema.arguments]
-        flag = next((name for name in ("training", "train") if name in arg_names), None)
+        flag = next((name for name in ("training", "train", "update") if name in arg_names), None)
         training_arg = arg_names.index(flag) if flag is not None else None
         if self.eval_cost is None:
             training_arg = None
