@@ -128,3 +128,20 @@ def test_parameter_bytes_are_each_modules_own_parameters():
     sizes = parameter_bytes(net)
     assert sizes["0"] == (K * N + N) * 4 and sizes["2"] == N * 2 * 4
     assert sizes.get("(root)", 0) == 0 and "1" not in {k for k, v in sizes.items() if v}
+
+
+def test_simple_reads_weights_for_weight_ops_but_not_for_attention_products():
+    # one nn.MultiheadAttention row: projections read weights, Q K^T and A V multiply two activations
+    torch.manual_seed(0)
+    L, E = 3, 4  # tokens, embedding
+    mha = nn.MultiheadAttention(E, num_heads=1, bias=False)
+    x = torch.randn(L, 1, E)
+    with torch.no_grad(), profile(mha) as prof:
+        mha(x, x, x, need_weights=False)
+    res = prof.result()
+    layer = res.layer("(root)")
+    projections = L * E * 3 * E + L * E * E  # in_proj (q, k, v) + out_proj MACs = 192
+    products = 2 * L * L * E  # Q K^T and A V = 72
+    assert layer.macs == projections + products
+    parts = estimate("simple", res).components
+    assert parts["parameters"].central == pytest.approx(24.96 * 4 * projections)

@@ -160,14 +160,18 @@ def simple_layer(layer: LayerProfile, ctx: Context) -> tuple[Components, Counts]
     """SpikingJelly 2.0's ``estimate_simple_energy`` on spikeprof's counts.
 
     mac = macs x e_mac, ac = acs x e_ac; parameters = 24.96 pJ/byte x weight bytes read per use
-    (``(macs + acs) x 4`` bytes, no reuse) in layers with a parameter operand (dense weight traffic
-    > 0: SJ's Linear / Conv); state = 24.96 pJ/byte x the membranes read + written per neuron-step
-    (the dense ``state`` bytes of neuron layers).
+    (4 bytes per MAC or AC of an op with a parameter operand, no reuse: SJ's Linear / Conv; the
+    products of two activations in the same layer, e.g. attention's Q K^T and A V, read no
+    weights); state = 24.96 pJ/byte x the membranes read + written per neuron-step (the dense
+    ``state`` bytes of neuron layers).
     """
     per_byte = constants.SJ_SIMPLE_PER_BYTE.range
     e = layerwise_energy(layer.macs, layer.acs, 0, 0, ctx.table)
     dense = layer.traffic.get("dense", Traffic())
-    weight_bytes = (layer.macs + layer.acs) * WEIGHT_ITEMSIZE if dense.weights else 0
+    syn = layer.synapses
+    # real-valued inputs: every dense MAC reads its weight; spike inputs: one weight per AC
+    weight_uses = syn.dense_weights.macs + syn.event_weights.acs
+    weight_bytes = weight_uses * WEIGHT_ITEMSIZE
     state_bytes = dense.state if layer.is_neuron else 0
     parts = {"mac": Range.exact(e.mac_pj), "ac": Range.exact(e.ac_pj), "parameters": per_byte * weight_bytes,
              "state": per_byte * state_bytes}
