@@ -19,7 +19,8 @@ ALLOWED = {
     "nets": {"errors", "files", "sim.actions"},
     "rl": {"errors", "files", "sim", "nets"},
     "reporting": {"errors", "files", "profiler", "sim", "nets", "rl"},
-    "cli": {"errors", "files", "profiler", "sim", "nets", "rl", "reporting"},
+    "sweep": {"errors", "files", "profiler", "sim", "nets", "rl", "reporting"},
+    "cli": {"errors", "files", "profiler", "sim", "nets", "rl", "reporting", "sweep"},
 }
 FLAT = {"__init__.py", "errors.py", "files.py", "energy.py", "envs.py", "checkpoint.py"}
 

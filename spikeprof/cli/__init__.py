@@ -10,7 +10,7 @@ import os
 
 import typer
 
-from spikeprof.cli import curves, energy, obs, profile, train
+from spikeprof.cli import curves, energy, obs, profile, sweep, train
 
 app = typer.Typer(
     name="spikeprof",
@@ -40,7 +40,7 @@ def version() -> None:
             typer.echo(f"{name} (not installed)")
 
 
-for _module in (obs, train, profile, curves, energy):
+for _module in (obs, train, profile, curves, energy, sweep):
     _module.register(app)
 
 

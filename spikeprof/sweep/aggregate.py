@@ -1,0 +1,223 @@
+"""A sweep's tables, recomputed from its trial folders (``spikeprof aggregate DIR`` and the end of a sweep).
+
+Files written into the sweep folder (numbers with 10 significant digits, so the same trials give
+the same bytes):
+
+- ``sweep.csv``: one row per trial of the grid (:data:`SWEEP_COLUMNS`, then every numeric
+  ``energy*`` column of the trials' ``profile/summary.csv``, pJ per decision unless the name says
+  ``episode``). Behaviour comes from the trial's ``evaluate.csv`` (greedy episodes), counts and
+  energy from ``profile/summary.csv``; ``status`` is done, failed (with ``error``), unfinished or
+  pending (never started);
+- ``aggregate.csv``: per variant and metric, over the seeds of its finished trials: n, mean and
+  IQM each with its 95 % stratified bootstrap interval (:mod:`spikeprof.sweep.stats`), std
+  (ddof 1), min, max;
+- ``aggregate_layers.csv``: per variant and spiking layer, the layer's spike density (0..1) the
+  same way;
+- ``compare.csv``: variant B minus variant A (default TTSA minus SSA) per metric over the seeds
+  both finished: mean difference, its bootstrap interval of the per-seed differences, and
+  whether it excludes 0;
+- the figures of :mod:`spikeprof.sweep.plots`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from spikeprof.errors import SpikeprofError
+from spikeprof.files import atomic_write_text, csv_text, read_csv
+from spikeprof.sweep import stats
+from spikeprof.sweep.grid import SweepSpec, Trial, read_spec, trial_folder
+from spikeprof.sweep.trial import EVALUATE_CSV, PROFILE, read_status
+
+SWEEP_COLUMNS = (
+    "trial", "variant", "seed", "status", "attempts", "error", "steps", "episodes",
+    "return_mean", "return_std", "crash_rate", "crash_per_step", "speed_mean", "length_mean",
+    "train_eval_return", "density_mean", "density_max", "dense_macs", "macs", "acs", "other_ops",
+    "train_s", "evaluate_s", "profile_s",
+)
+_FROM_SUMMARY = ("density_mean", "density_max", "dense_macs", "macs", "acs", "other_ops")
+#: What aggregate.csv summarises (then every energy column): behaviour, sparsity, op counts.
+METRICS = ("return_mean", "crash_rate", "crash_per_step", "speed_mean", "length_mean", "train_eval_return",
+           *_FROM_SUMMARY)
+COMPARE_METRICS = ("return_mean", "crash_rate", "density_mean", "density_max")
+AGGREGATE_COLUMNS = ("variant", "metric", "n", "seeds", "mean", "mean_ci_low", "mean_ci_high", "iqm",
+                     "iqm_ci_low", "iqm_ci_high", "std", "min", "max")
+LAYER_COLUMNS = ("variant", "layer", "n", "seeds", "mean", "ci_low", "ci_high", "iqm", "min", "max")
+COMPARE_COLUMNS = ("a", "b", "metric", "n", "seeds", "mean_a", "mean_b", "difference", "ci_low", "ci_high",
+                   "excludes_zero")
+DEFAULT_PAIR = ("ssa", "ttsa")
+
+
+@dataclass
+class SweepTables:
+    """Everything :func:`aggregate` computed (the rows of each CSV) and the files it wrote."""
+
+    spec: SweepSpec
+    trials: list[dict[str, Any]]
+    energy_columns: list[str]
+    aggregate: list[dict[str, Any]]
+    layers: list[dict[str, Any]]
+    compare: list[dict[str, Any]]
+    pair: tuple[str, str] | None
+    written: list[Path] = field(default_factory=list)
+
+    def done(self, variant: str | None = None) -> list[dict[str, Any]]:
+        """The finished trials' rows (of ``variant``)."""
+        return [r for r in self.trials if r["status"] == "done" and variant in (None, r["variant"])]
+
+
+def resolve_pair(spec: SweepSpec, pair: str | None) -> tuple[str, str] | None:
+    """``"ssa,ttsa"`` -> ``("ssa", "ttsa")`` (both must be in the sweep); None: SSA vs TTSA when both are."""
+    if pair is None:
+        return DEFAULT_PAIR if set(DEFAULT_PAIR) <= set(spec.variants) else None
+    names = tuple(p.strip() for p in pair.split(","))
+    if len(names) != 2 or names[0] == names[1] or not all(names):
+        raise SpikeprofError(f"--compare takes two different variants as A,B (e.g. ssa,ttsa), got {pair!r}")
+    missing = [n for n in names if n not in spec.variants]
+    if missing:
+        raise SpikeprofError(f"--compare {pair}: {', '.join(missing)} not in the sweep's variants "
+                             f"({', '.join(spec.variants)})")
+    return names  # type: ignore[return-value]
+
+
+def trial_row(spec: SweepSpec, trial: Trial, folder: Path) -> tuple[dict[str, Any], dict[str, float]]:
+    """A trial's ``sweep.csv`` row (behaviour and counts only when it is done) and its energy columns."""
+    from spikeprof.rl.rollout import EpisodeStats, summarize
+
+    status = read_status(folder)
+    state = status.get("status")
+    row: dict[str, Any] = {
+        "trial": trial.name, "variant": trial.variant, "seed": trial.seed,
+        "status": {"done": "done", "failed": "failed", None: "pending"}.get(state, "unfinished"),
+        "attempts": status.get("attempts", 0), "error": status.get("error") if state != "done" else None,
+        **{k: status.get(k) for k in ("train_s", "evaluate_s", "profile_s")},
+    }
+    if state != "done":
+        return row, {}
+    episodes = [EpisodeStats(int(r["episode"]), int(r["seed"]), float(r["return"]), int(r["length"]),
+                             bool(int(r["crashed"])), int(r["crashes"]), float(r["mean_speed"]))
+                for r in read_csv(folder / EVALUATE_CSV)]
+    if not episodes:
+        raise SpikeprofError(f"{folder / EVALUATE_CSV} has no episodes although {trial.name} is done")
+    summary = summarize(episodes)
+    row.update(episodes=summary["episodes"], return_mean=summary["return_mean"],
+               return_std=summary["return_std"], crash_rate=summary["crash_per_episode"],
+               crash_per_step=summary["crash_per_step"], speed_mean=summary["speed_mean"],
+               length_mean=summary["length_mean"])
+    evals = read_csv(folder / "eval.csv")
+    if evals:
+        row.update(steps=int(evals[-1]["step"]), train_eval_return=float(evals[-1]["return_mean"]))
+    profiled = read_csv(folder / PROFILE / "summary.csv")
+    if len(profiled) != 1:
+        raise SpikeprofError(f"{folder / PROFILE / 'summary.csv'} should hold one model, "
+                             f"holds {len(profiled)}")
+    prof = profiled[0]
+    row.update({k: _number(prof.get(k)) for k in _FROM_SUMMARY})
+    energy = {k: v for k, v in ((k, _number(prof[k])) for k in prof if k.startswith("energy") and
+                                k != "energy_vs_ann") if v is not None}
+    return row, energy
+
+
+def aggregate(out: Path, pair: str | None = None, *, write: bool = True) -> SweepTables:
+    """Read every trial folder of the sweep in ``out``, compute the tables and (``write``) write them."""
+    spec = read_spec(out)
+    chosen = resolve_pair(spec, pair)
+    rows, energy_columns = [], []
+    for trial in spec.trials:
+        row, energy = trial_row(spec, trial, trial_folder(out, trial))
+        energy_columns += [k for k in energy if k not in energy_columns]
+        rows.append({**row, **energy})
+    tables = SweepTables(spec, rows, energy_columns, [], [], [], chosen)
+    tables.aggregate = _aggregate_rows(tables)
+    tables.layers = _layer_rows(tables, out)
+    tables.compare = _compare_rows(tables) if chosen else []
+    if write:
+        _write(out, tables)
+    return tables
+
+
+def _aggregate_rows(tables: SweepTables) -> list[dict[str, Any]]:
+    result = []
+    for variant in tables.spec.variants:
+        done = tables.done(variant)
+        for metric in (*METRICS, *tables.energy_columns):
+            pairs = [(r["seed"], r[metric]) for r in done if r.get(metric) is not None]
+            if pairs:
+                result.append({"variant": variant, "metric": metric, **_summary(pairs, tables.spec.scenario)})
+    return result
+
+
+def _summary(pairs: list[tuple[int, float]], scenario: str) -> dict[str, Any]:
+    """n, seeds, mean and IQM with their intervals, std, min, max of per-seed values."""
+    values = np.array([v for _, v in pairs], dtype=np.float64)
+    strata = [scenario] * len(values)
+    mean, iq = stats.estimate(values, "mean", strata=strata), stats.estimate(values, "iqm", strata=strata)
+    return {"n": len(values), "seeds": " ".join(str(s) for s, _ in pairs),
+            "mean": mean.value, "mean_ci_low": mean.low, "mean_ci_high": mean.high,
+            "iqm": iq.value, "iqm_ci_low": iq.low, "iqm_ci_high": iq.high,
+            "std": float(values.std(ddof=1)) if len(values) > 1 else None,
+            "min": float(values.min()), "max": float(values.max())}
+
+
+def _layer_rows(tables: SweepTables, out: Path) -> list[dict[str, Any]]:
+    result = []
+    for variant in tables.spec.variants:
+        per_layer: dict[str, list[tuple[int, float]]] = {}
+        for row in tables.done(variant):
+            trial = Trial(variant, row["seed"])
+            for layer in read_csv(trial_folder(out, trial) / PROFILE / "layers.csv"):
+                if layer.get("density") not in (None, ""):
+                    per_layer.setdefault(layer["layer"], []).append((row["seed"], float(layer["density"])))
+        for name, pairs in per_layer.items():
+            s = _summary(pairs, tables.spec.scenario)
+            result.append({"variant": variant, "layer": name, "n": s["n"], "seeds": s["seeds"],
+                           "mean": s["mean"], "ci_low": s["mean_ci_low"], "ci_high": s["mean_ci_high"],
+                           "iqm": s["iqm"], "min": s["min"], "max": s["max"]})
+    return result
+
+
+def _compare_rows(tables: SweepTables) -> list[dict[str, Any]]:
+    a, b = tables.pair
+    result = []
+    for metric in (*COMPARE_METRICS, *tables.energy_columns):
+        by_a = {r["seed"]: r[metric] for r in tables.done(a) if r.get(metric) is not None}
+        by_b = {r["seed"]: r[metric] for r in tables.done(b) if r.get(metric) is not None}
+        diff = stats.paired_difference(by_a, by_b)
+        if diff is None:
+            continue
+        seeds = sorted(set(by_a) & set(by_b))
+        result.append({"a": a, "b": b, "metric": metric, "n": diff.n, "seeds": " ".join(map(str, seeds)),
+                       "mean_a": float(np.mean([by_a[s] for s in seeds])),
+                       "mean_b": float(np.mean([by_b[s] for s in seeds])), "difference": diff.value,
+                       "ci_low": diff.low, "ci_high": diff.high, "excludes_zero": diff.excludes_zero})
+    return result
+
+
+def _write(out: Path, tables: SweepTables) -> None:
+    from spikeprof.files import atomic_write
+    from spikeprof.sweep import plots
+
+    def text(name: str, content: str) -> None:
+        tables.written.append(atomic_write_text(out / name, content))
+
+    text("sweep.csv", csv_text(tables.trials, (*SWEEP_COLUMNS, *tables.energy_columns)))
+    text("aggregate.csv", csv_text(tables.aggregate, AGGREGATE_COLUMNS))
+    text("aggregate_layers.csv", csv_text(tables.layers, LAYER_COLUMNS))
+    if tables.pair:
+        text("compare.csv", csv_text(tables.compare, COMPARE_COLUMNS))
+    else:
+        (out / "compare.csv").unlink(missing_ok=True)
+    for name, plot in plots.FIGURES:
+        tables.written.append(atomic_write(out / name, lambda handle, plot=plot: plot(handle, tables)))
+
+
+def _number(text: Any) -> float | None:
+    """A CSV cell as a float; empty or non-numeric: None."""
+    try:
+        return None if text in (None, "") else float(text)
+    except ValueError:
+        return None

@@ -1,0 +1,194 @@
+"""What a sweep is: its grid (variants x seeds), the settings every trial shares, and its folder.
+
+A sweep folder (``--out``) holds:
+
+- ``sweep.json``: the sweep's configuration (:meth:`SweepSpec.to_json`): variants, seeds, scenario,
+  preset, evaluation episodes and every DQN hyperparameter. A rerun must give the same
+  configuration; a different one is refused before anything is written (:func:`check_folder`);
+- ``trials/<variant>-s<seed>/``: one folder per trial, the unit of work (:mod:`spikeprof.sweep.trial`);
+- the tables and figures of :mod:`spikeprof.sweep.aggregate` (``sweep.csv``, ``aggregate.csv``, ...);
+- ``.tune/``: Ray Tune's own files of the last run (error files of failed attempts); nothing reads
+  them back: what is finished is read from the trial folders.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from spikeprof.errors import SpikeprofError, check_choice, check_positive, check_seed
+from spikeprof.files import atomic_write_text, json_text
+from spikeprof.rl.config import DQNConfig, get_config
+
+SWEEP_JSON = "sweep.json"
+TRIALS = "trials"
+#: The sweep settings a rerun must repeat exactly (the keys of ``sweep.json`` that define the trials).
+IDENTITY = ("variants", "seeds", "scenario", "preset", "episodes", "episode_seed", "dqn")
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One variant trained with one seed: the grid's cell. ``name`` is its folder's name."""
+
+    variant: str
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.variant}-s{self.seed}"
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """Everything that defines a sweep's trials.
+
+    Each trial trains ``variant`` with ``seed`` on ``scenario`` at ``preset`` with the
+    hyperparameters ``dqn``, then evaluates and profiles its final checkpoint greedily over
+    ``episodes`` episodes, episode i reset with seed ``episode_seed + i`` (the same test scenarios
+    for every trial, so seeds and variants can be compared pairwise).
+    """
+
+    variants: tuple[str, ...]
+    seeds: tuple[int, ...]
+    scenario: str
+    preset: str
+    episodes: int
+    dqn: DQNConfig
+    episode_seed: int = 0
+
+    @property
+    def trials(self) -> list[Trial]:
+        """The grid, seed-major (every variant of seed 0 first): a sweep stopped early has whole seeds."""
+        return [Trial(v, s) for s in self.seeds for v in self.variants]
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``sweep.json`` content."""
+        from spikeprof import __version__
+
+        return {"variants": list(self.variants), "seeds": list(self.seeds), "scenario": self.scenario,
+                "preset": self.preset, "episodes": self.episodes, "episode_seed": self.episode_seed,
+                "dqn": dataclasses.asdict(self.dqn), "spikeprof_version": __version__}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> SweepSpec:
+        """The spec stored by :meth:`to_json`."""
+        return cls(tuple(data["variants"]), tuple(int(s) for s in data["seeds"]), data["scenario"],
+                   data["preset"], int(data["episodes"]), DQNConfig(**data["dqn"]), int(data["episode_seed"]))
+
+
+def parse_variants(text: str) -> tuple[str, ...]:
+    """``"ann,ssa,ttsa"`` -> ``("ann", "ssa", "ttsa")``; unknown, repeated or no variant: SpikeprofError."""
+    from spikeprof.nets import VARIANTS
+
+    names = tuple(part.strip() for part in text.split(","))
+    if not text.strip() or any(not n for n in names):
+        raise SpikeprofError(f"--variants needs comma-separated variant names, got {text!r}; "
+                             f"valid: {', '.join(VARIANTS)}")
+    for name in names:
+        check_choice("variant", name, VARIANTS)
+    _refuse_repeats("variant", names)
+    return names
+
+
+_SEED_ITEM = re.compile(r"^(\d+)(?:-(\d+))?$")
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``"0-4"`` -> ``(0, 1, 2, 3, 4)``; ``"0,2,7-8"`` -> ``(0, 2, 7, 8)``.
+
+    Empty, descending (``4-1``), non-numeric or repeated seeds: SpikeprofError.
+    """
+    seeds: list[int] = []
+    for item in text.split(","):
+        match = _SEED_ITEM.match(item.strip())
+        if match is None:
+            raise SpikeprofError(f"--seeds takes non-negative integers and ranges like 0-4 or 0,2,5, "
+                                 f"got {text!r}")
+        first = int(match.group(1))
+        last = int(match.group(2)) if match.group(2) is not None else first
+        if last < first:
+            raise SpikeprofError(f"--seeds range {item.strip()!r} is empty (it counts down); "
+                                 f"write {last}-{first}")
+        seeds.extend(range(first, last + 1))
+    _refuse_repeats("seed", seeds)
+    return tuple(seeds)
+
+
+def _refuse_repeats(kind: str, values: Any) -> None:
+    repeated = sorted({v for v in values if list(values).count(v) > 1})
+    if repeated:
+        raise SpikeprofError(f"repeated {kind}(s): {', '.join(map(str, repeated))}")
+
+
+def make_spec(variants: str, seeds: str, scenario: str, preset: str, episodes: int,
+              episode_seed: int = 0, **overrides: Any) -> SweepSpec:
+    """Validate the command line's values and build the spec; ``overrides`` are DQNConfig fields
+    (None: the preset's value)."""
+    from spikeprof.sim.presets import SCENARIOS
+
+    spec_variants, spec_seeds = parse_variants(variants), parse_seeds(seeds)
+    check_choice("env", scenario, SCENARIOS)
+    check_positive("episodes", episodes)
+    check_seed(episode_seed, "--episode-seed")
+    return SweepSpec(spec_variants, spec_seeds, scenario, preset, episodes, get_config(preset, **overrides),
+                     episode_seed)
+
+
+def read_spec(out: Path) -> SweepSpec:
+    """The spec in ``out/sweep.json``; a folder without one (or a damaged one): SpikeprofError."""
+    from spikeprof.files import read_json
+
+    path = out / SWEEP_JSON
+    if not path.is_file():
+        raise SpikeprofError(f"{out} is not a sweep folder (no {SWEEP_JSON})")
+    data = read_json(path, "sweep configuration")
+    try:
+        return SweepSpec.from_json(data)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SpikeprofError(f"{path} is not a sweep configuration: {type(exc).__name__}: {exc}") from None
+
+
+def check_folder(out: Path, spec: SweepSpec) -> bool:
+    """Refuse an ``out`` that holds another sweep, or other files; True when it holds this sweep.
+
+    Reads only: nothing is written (the command writes ``sweep.json`` once every check passed).
+    """
+    if out.exists() and not out.is_dir():
+        raise SpikeprofError(f"--out is a file, not a folder: {out}")
+    if not out.exists():
+        return False
+    if not (out / SWEEP_JSON).exists():
+        if any(out.iterdir()):
+            raise SpikeprofError(f"--out {out} is not empty and holds no {SWEEP_JSON}; "
+                                 "use an empty or new folder")
+        return False
+    stored = read_spec(out).to_json()
+    wanted = spec.to_json()
+    for key in IDENTITY:
+        if stored[key] != wanted[key]:
+            return _refuse_other(out, key, stored[key], wanted[key])
+    return True
+
+
+def _refuse_other(out: Path, key: str, stored: Any, wanted: Any) -> bool:
+    if key == "dqn":
+        key, (stored, wanted) = next((f"dqn {k}", (v, wanted[k])) for k, v in stored.items()
+                                     if wanted[k] != v)
+    raise SpikeprofError(f"--out {out} holds a different sweep ({key} {json.dumps(stored)}, not "
+                         f"{json.dumps(wanted)}); rerun it as it was started or use another --out")
+
+
+def write_spec(out: Path, spec: SweepSpec) -> None:
+    """Create ``out`` and ``out/trials`` and write ``sweep.json``."""
+    out.mkdir(exist_ok=True)
+    (out / TRIALS).mkdir(exist_ok=True)
+    atomic_write_text(out / SWEEP_JSON, json_text(spec.to_json()))
+
+
+def trial_folder(out: Path, trial: Trial) -> Path:
+    """The folder of ``trial`` in the sweep folder ``out``."""
+    return out / TRIALS / trial.name

@@ -1,0 +1,238 @@
+"""Run a sweep's unfinished trials on Ray Tune, locally or on a Ray cluster.
+
+Why Tune and a function trainable: Tune schedules the trials on the cluster's CPUs
+(``tune.with_resources``), retries a trial that raised *or whose worker process died*
+(``FailureConfig(max_failures)``: a failure of the trial counts, as does a lost actor), and
+reports each trial's start, retry, error and completion to a driver-side callback (the progress
+view). What is finished is not taken from Tune's experiment state (``Tuner.restore``) but from
+the trial folders: each run gives Tune only the trials whose ``trial.json`` is not ``done``, and a
+trial resumes its own training from its last checkpoint, whether Tune retries it within a run
+or a later run starts it again. So a rerun of the same command continues, and a trial folder
+can be moved, copied or deleted to redo it without touching Ray's files.
+
+Local (default): ``ray.init(address="local", num_cpus=...)``, a private Ray instance on this
+machine (no dashboard, worker output not forwarded: each trial logs to its folder). Cluster:
+``address`` (``HOST:PORT`` of a head started with ``ray start --head``, ``auto``, or
+``ray://HOST:10001``); ``spikeprof`` must be installed on every node and ``--out`` must be a
+folder every node sees at the same path (a shared file system), since the trials write there.
+
+Ctrl-C: Tune stops the running trials (their training keeps its last checkpoint) and the driver
+writes the tables of what finished; a second Ctrl-C stops at once.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from spikeprof.errors import SpikeprofError
+from spikeprof.sweep.grid import SweepSpec, Trial, trial_folder
+from spikeprof.sweep.progress import SweepView
+from spikeprof.sweep.trial import FAIL_VARIABLE, describe, is_done, read_status, write_status
+
+#: Variables the trials' processes need (forwarded to Ray workers, also on a cluster).
+FORWARDED = ("SDL_VIDEODRIVER", "MPLBACKEND", "THP_MEM_ALLOC_ENABLE", FAIL_VARIABLE)
+_QUIET = {"RAY_AIR_NEW_OUTPUT": "0", "TUNE_DISABLE_AUTO_CALLBACK_LOGGERS": "1", "RAY_CHDIR_TO_TRIAL_DIR": "0",
+          "RAY_DEDUP_LOGS": "0", "TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S": "1e9"}
+
+
+@dataclass
+class SweepOutcome:
+    """What a run did: trials finished now and before, failed (name -> error), left unfinished."""
+
+    finished: list[str] = field(default_factory=list)
+    finished_before: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+    unfinished: list[str] = field(default_factory=list)
+    interrupted: bool = False
+
+
+def split_grid(out: Path, spec: SweepSpec) -> tuple[list[Trial], list[Trial]]:
+    """``(finished, to_run)`` trials of the grid, read from their folders."""
+    finished = [t for t in spec.trials if is_done(trial_folder(out, t))]
+    return finished, [t for t in spec.trials if t not in finished]
+
+
+def check_resources(cpus: int | None, cpus_per_trial: int, max_failures: int, address: str | None) -> None:
+    """Refuse resource options no sweep can run with (before anything is started or written)."""
+    if cpus_per_trial < 1:
+        raise SpikeprofError(f"--cpus-per-trial must be >= 1, got {cpus_per_trial}")
+    if max_failures < 0:
+        raise SpikeprofError(f"--max-failures must be >= 0, got {max_failures}")
+    if address is not None and cpus is not None:
+        raise SpikeprofError("--cpus sizes the local Ray instance; with --address the cluster has its own")
+    if cpus is not None and cpus < cpus_per_trial:
+        raise SpikeprofError(f"--cpus-per-trial {cpus_per_trial} exceeds --cpus {cpus}: no trial could start")
+
+
+def connect(address: str | None, cpus: int | None) -> None:
+    """Start the local Ray instance or join the cluster at ``address``; unreachable: SpikeprofError."""
+    if address is not None:
+        _check_reachable(address)
+    for name, value in _QUIET.items():
+        os.environ.setdefault(name, value)
+    try:
+        import ray
+    except ImportError:
+        raise SpikeprofError('spikeprof sweep needs Ray Tune: pip install "ray[tune]"') from None
+    for name in ("ray", "ray.tune", "ray.train", "ray.data"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    env_vars = {k: os.environ[k] for k in FORWARDED if k in os.environ}
+    common = {"log_to_driver": False, "logging_level": logging.ERROR, "runtime_env": {"env_vars": env_vars}}
+    if address is None:
+        ray.init(address="local", num_cpus=cpus or os.cpu_count() or 1, include_dashboard=False,
+                 object_store_memory=200 * 1024**2, **common)
+        return
+    try:
+        ray.init(address=address, **common)
+    except Exception as exc:  # noqa: BLE001 - Ray raises ConnectionError, RuntimeError, ValueError, ...
+        raise SpikeprofError(f"cannot join the Ray cluster at {address}: {describe(exc)}") from None
+
+
+def _check_reachable(address: str, timeout_s: float = 3.0) -> None:
+    """A TCP connection to ``HOST:PORT`` (``ray://`` too), so a wrong address fails at once."""
+    if address == "auto":
+        return
+    hostport = address.removeprefix("ray://")
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        raise SpikeprofError(f"--address takes HOST:PORT (e.g. 10.0.0.1:6379), ray://HOST:PORT or auto, "
+                             f"got {address!r}")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise SpikeprofError(f"cannot reach a Ray cluster at {address}: {exc.strerror or exc}") from None
+
+
+def run_trials(out: Path, spec: SweepSpec, todo: list[Trial], done_before: list[Trial], *,
+               cpus_per_trial: int = 1, max_failures: int = 1, console: Any = None) -> SweepOutcome:
+    """Run ``todo`` on the connected Ray (see :func:`connect`) and record the failures in their
+    ``trial.json``; returns what happened. Shuts Ray down at the end."""
+    import ray
+    from ray import tune
+
+    from spikeprof.sweep.trial import tune_entry
+
+    configs = [{"out": str(out.resolve()), "spec": spec.to_json(),
+                "trial": {"variant": t.variant, "seed": t.seed}, "cpus": cpus_per_trial} for t in todo]
+    view = SweepView(out, spec, todo, len(done_before), console)
+    tuner = tune.Tuner(
+        tune.with_resources(tune_entry, {"cpu": cpus_per_trial}),
+        param_space={"sweep": tune.grid_search(configs)},
+        tune_config=tune.TuneConfig(trial_name_creator=_trial_name, trial_dirname_creator=_trial_name,
+                                    reuse_actors=False),
+        run_config=tune.RunConfig(
+            name="tune", storage_path=str((out / ".tune").resolve()), verbose=0,
+            failure_config=tune.FailureConfig(max_failures=max_failures),
+            callbacks=[_callback_class()(out, view, max_failures)]),
+    )
+    try:
+        with view:
+            results = tuner.fit()
+    finally:
+        ray.shutdown()
+    outcome = SweepOutcome(finished_before=[t.name for t in done_before])
+    errors = {}
+    for result in results:
+        if result.config and result.error is not None:
+            t = result.config["sweep"]["trial"]
+            errors[Trial(t["variant"], t["seed"]).name] = result.error
+    for trial in todo:
+        folder = trial_folder(out, trial)
+        if is_done(folder):
+            outcome.finished.append(trial.name)
+        elif trial.name in errors:
+            status = read_status(folder)
+            message = status["error"] if status.get("status") == "error" else _lost(errors[trial.name])
+            write_status(folder, {**status, "trial": trial.name, "status": "failed", "error": message})
+            outcome.failed[trial.name] = message
+        else:
+            status = read_status(folder)
+            if status.get("status") == "running":  # stopped by Ctrl-C: its worker was ended
+                write_status(folder, {**status, "status": "interrupted"})
+            outcome.unfinished.append(trial.name)
+    outcome.interrupted = bool(outcome.unfinished)
+    return outcome
+
+
+def _trial_name(trial: Any) -> str:
+    t = trial.config["sweep"]["trial"]
+    return Trial(t["variant"], t["seed"]).name
+
+
+def _lost(error: Any) -> str:
+    """The error of an attempt that recorded none itself (its worker died): Tune's, in one line."""
+    return f"worker lost: {describe(error)}"
+
+
+def _callback_class() -> type:
+    """The Tune callback that feeds :class:`SweepView` (a class made here: Ray loads lazily)."""
+    from ray import tune
+
+    class ViewCallback(tune.Callback):
+        def __init__(self, out: Path, view: SweepView, max_failures: int) -> None:
+            self.out, self.view, self.max_failures = out, view, max_failures
+
+        def __getstate__(self) -> dict[str, Any]:  # Tune pickles its state; the view stays here
+            return {"out": self.out, "view": None, "max_failures": self.max_failures}
+
+        def _error(self, trial: Any) -> str:
+            t = trial.config["sweep"]["trial"]
+            status = read_status(trial_folder(self.out, Trial(t["variant"], t["seed"])))
+            if status.get("status") == "error":
+                return status["error"]
+            text = (trial.get_error() or "").strip().splitlines()
+            return f"worker lost: {text[-1][:200]}" if text else "worker lost (its process died)"
+
+        def on_trial_start(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            if self.view is not None:
+                self.view.started(_trial_name(trial))
+
+        def on_trial_recover(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            if self.view is not None:
+                self.view.errored(_trial_name(trial), self._error(trial), retrying=True)
+
+        def on_trial_error(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            if self.view is not None:
+                self.view.errored(_trial_name(trial), self._error(trial), retrying=False)
+
+        def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            if self.view is not None:
+                self.view.completed(_trial_name(trial))
+
+    return ViewCallback
+
+
+def run_sweep(out: Path, spec: SweepSpec, *, address: str | None = None, cpus: int | None = None,
+              cpus_per_trial: int = 1, max_failures: int = 1, pair: str | None = None,
+              console: Any = None, log: Any = print) -> tuple[SweepOutcome, Any]:
+    """Check everything, then run the unfinished trials of ``spec`` in ``out`` and aggregate.
+
+    Bad input (options, an ``out`` holding another sweep, an unreachable ``address``) raises
+    SpikeprofError before anything is written. With every trial finished already, nothing runs
+    and nothing is written (the tables are written only if ``sweep.csv`` is missing). Returns the
+    outcome and the :class:`~spikeprof.sweep.aggregate.SweepTables` (None when nothing was written).
+    """
+    from spikeprof.sweep.aggregate import aggregate, resolve_pair
+    from spikeprof.sweep.grid import check_folder, write_spec
+
+    check_resources(cpus, cpus_per_trial, max_failures, address)
+    resolve_pair(spec, pair)
+    check_folder(out, spec)
+    done, todo = split_grid(out, spec)
+    if not todo:
+        log(f"nothing to do: all {len(done)} trials of {out} are finished")
+        outcome = SweepOutcome(finished_before=[t.name for t in done])
+        return outcome, (None if (out / "sweep.csv").exists() else aggregate(out, pair))
+    connect(address, cpus)
+    write_spec(out, spec)
+    started = [t.name for t in todo if read_status(trial_folder(out, t))]
+    log(f"{len(spec.trials)} trials: {len(done)} finished, {len(todo)} to run"
+        + (f" ({len(started)} started before: {', '.join(started)})" if started else ""))
+    outcome = run_trials(out, spec, todo, done, cpus_per_trial=cpus_per_trial, max_failures=max_failures,
+                         console=console)
+    return outcome, aggregate(out, pair)

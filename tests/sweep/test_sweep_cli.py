@@ -1,0 +1,197 @@
+"""`spikeprof sweep` and `spikeprof aggregate`: a real 2 x 2 sweep, its rerun, its numbers, bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+
+import numpy as np
+import pytest
+from conftest import TINY, by_key, read_rows, run_cli, snapshot
+from typer.testing import CliRunner
+
+from spikeprof.cli import app
+
+VARIANTS, SEEDS, STEPS, EPISODES = ("ssa", "ttsa"), (0, 1), 120, 2
+ARGS = ["sweep", "--variants", ",".join(VARIANTS), "--seeds", "0-1", "--steps", str(STEPS),
+        "--checkpoint-every", "60", *TINY]
+SWEEP_FILES = ("sweep.json", "sweep.csv", "aggregate.csv", "aggregate_layers.csv", "compare.csv",
+               "return_crash.png", "density_per_layer.png", "energy_vs_return.png")
+TRIAL_FILES = ("config.json", "model.pt", "trainer_state.pt", "train.csv", "eval.csv", "evaluate.csv",
+               "trial.json", "trial.log", "checkpoints/step_0000060.pt", "checkpoints/step_0000120.pt",
+               "profile/layers.csv", "profile/timesteps.csv", "profile/summary.csv", "profile/summary.json",
+               "profile/density_per_layer.png")
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweeps") / "tiny"
+    result = run_cli(*ARGS, "--out", str(out))
+    assert result.returncode == 0, result.stdout + result.stderr
+    return out, result
+
+
+def test_a_sweep_writes_every_file_for_every_trial(sweep):
+    out, result = sweep
+    for name in SWEEP_FILES:
+        assert (out / name).stat().st_size > 0, name
+    for name in SWEEP_FILES[-3:]:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for variant in VARIANTS:
+        for seed in SEEDS:
+            trial = out / "trials" / f"{variant}-s{seed}"
+            for name in TRIAL_FILES:
+                assert (trial / name).is_file(), f"{trial.name}/{name}"
+            assert not (trial / "replay.npz").exists()  # deleted once training is complete
+            status = json.loads((trial / "trial.json").read_text())
+            assert (status["status"], status["attempts"], status["error"]) == ("done", 1, None)
+            assert int(read_rows(trial / "eval.csv")[-1]["step"]) == STEPS
+            assert len(read_rows(trial / "evaluate.csv")) == EPISODES
+            config = json.loads((trial / "config.json").read_text())
+            assert (config["variant"], config["seed"]) == (variant, seed)
+            assert config["dqn"]["total_timesteps"] == STEPS
+    rows = read_rows(out / "sweep.csv")
+    assert [(r["trial"], r["status"]) for r in rows] == [
+        ("ssa-s0", "done"), ("ttsa-s0", "done"), ("ssa-s1", "done"), ("ttsa-s1", "done")]
+    assert "ttsa - ssa return_mean (seeds 0 1)" in result.stdout
+
+
+def test_rerunning_a_finished_sweep_does_nothing_and_says_so(sweep):
+    out, _ = sweep
+    before = snapshot(out)
+    t0 = time.perf_counter()
+    result = run_cli(*ARGS, "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert f"nothing to do: all 4 trials of {out} are finished" in result.stdout
+    assert time.perf_counter() - t0 < 30  # no Ray started, no trial run
+    assert snapshot(out) == before
+
+
+def test_aggregated_numbers_equal_a_hand_computation_from_the_trial_csvs(sweep):
+    out, _ = sweep
+    per_trial = {}
+    for variant in VARIANTS:
+        for seed in SEEDS:
+            trial = out / "trials" / f"{variant}-s{seed}"
+            episodes = read_rows(trial / "evaluate.csv")
+            summary = read_rows(trial / "profile" / "summary.csv")[0]
+            returns = [float(e["return"]) for e in episodes]
+            per_trial[variant, seed] = {
+                "return_mean": sum(returns) / len(returns),
+                "crash_rate": sum(int(e["crashed"]) for e in episodes) / len(episodes),
+                "density_mean": float(summary["density_mean"]), "energy_pj": float(summary["energy_pj"]),
+            }
+            # The profiled rollouts are the evaluated ones (same seeds, same greedy policy).
+            assert float(summary["return_mean"]) == pytest.approx(per_trial[variant, seed]["return_mean"])
+    sweep_rows = by_key(read_rows(out / "sweep.csv"), "variant", "seed")
+    aggregate = by_key(read_rows(out / "aggregate.csv"), "variant", "metric")
+    for variant in VARIANTS:
+        for metric in ("return_mean", "crash_rate", "density_mean", "energy_pj"):
+            a, b = (per_trial[variant, s][metric] for s in SEEDS)
+            for s, value in zip(SEEDS, (a, b), strict=True):
+                assert float(sweep_rows[variant, str(s)][metric]) == pytest.approx(value, rel=1e-9)
+            row = aggregate[variant, metric]
+            assert (row["n"], row["seeds"]) == ("2", "0 1")
+            # Two seeds: mean = IQM = (a + b) / 2; the 95 % interval is [min, max] (each all-one-seed
+            # resample has probability 1/4); std (ddof 1) = |a - b| / sqrt(2).
+            for key, want in [("mean", (a + b) / 2), ("iqm", (a + b) / 2),
+                              ("mean_ci_low", min(a, b)), ("mean_ci_high", max(a, b)),
+                              ("iqm_ci_low", min(a, b)), ("iqm_ci_high", max(a, b)),
+                              ("std", abs(a - b) / np.sqrt(2))]:
+                assert float(row[key]) == pytest.approx(want, rel=1e-9, abs=1e-12), (variant, metric, key)
+    compare = by_key(read_rows(out / "compare.csv"), "metric")
+    for metric in ("return_mean", "density_mean", "energy_pj"):
+        diffs = [per_trial["ttsa", s][metric] - per_trial["ssa", s][metric] for s in SEEDS]
+        row = compare[(metric,)]
+        assert (row["a"], row["b"], row["n"]) == ("ssa", "ttsa", "2")
+        assert float(row["difference"]) == pytest.approx(np.mean(diffs), rel=1e-9)
+        assert float(row["ci_low"]) == pytest.approx(min(diffs), rel=1e-9)
+        assert float(row["ci_high"]) == pytest.approx(max(diffs), rel=1e-9)
+        assert row["excludes_zero"] == ("true" if min(diffs) > 0 or max(diffs) < 0 else "false")
+
+
+def test_layer_densities_are_aggregated_per_layer_across_seeds(sweep):
+    out, _ = sweep
+    layers = by_key(read_rows(out / "aggregate_layers.csv"), "variant", "layer")
+    for variant in VARIANTS:
+        per_seed = [by_key(read_rows(out / "trials" / f"{variant}-s{s}" / "profile" / "layers.csv"), "layer")
+                    for s in SEEDS]
+        spiking = [name for (name,), row in per_seed[0].items() if row["density"]]
+        assert spiking and {k[1] for k in layers if k[0] == variant} == set(spiking)
+        for name in spiking:
+            a, b = (float(p[(name,)]["density"]) for p in per_seed)
+            row = layers[variant, name]
+            assert float(row["mean"]) == pytest.approx((a + b) / 2, rel=1e-9)
+            assert (float(row["ci_low"]), float(row["ci_high"])) == pytest.approx((min(a, b), max(a, b)))
+
+
+def test_aggregate_recomputes_the_same_bytes_from_the_trial_folders(sweep, tmp_path):
+    out, _ = sweep
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy, ignore=shutil.ignore_patterns("*.pt", ".tune"))
+    written = {name: (copy / name).read_bytes() for name in SWEEP_FILES[1:]}
+    for name in written:
+        (copy / name).unlink()
+    result = run_cli("aggregate", str(copy))
+    assert result.returncode == 0, result.stderr
+    assert {name: (copy / name).read_bytes() for name in written} == written
+    result = run_cli("aggregate", str(copy), "--compare", "ttsa,ssa")
+    row = by_key(read_rows(copy / "compare.csv"), "metric")[("return_mean",)]
+    flipped = by_key(read_rows(out / "compare.csv"), "metric")[("return_mean",)]
+    assert float(row["difference"]) == pytest.approx(-float(flipped["difference"]))
+
+
+def _one_line_error(result) -> str:
+    """The one ``Error:`` line of a refused command (in-process CliRunner or subprocess result)."""
+    code = getattr(result, "exit_code", getattr(result, "returncode", None))
+    assert code == 2, result.stdout + result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: "), result.stderr
+    return lines[0]
+
+
+def invoke(*args: str):
+    """The CLI in this process (bad input is refused before Ray or a trial starts)."""
+    return CliRunner().invoke(app, list(args))
+
+
+@pytest.mark.parametrize(("change", "said"), [
+    (["--variants", "ssa,snn"], "unknown variant 'snn'"),
+    (["--seeds", ""], "--seeds"),
+    (["--seeds", "4-1"], "is empty"),
+    (["--seeds", "a-b"], "--seeds"),
+    (["--address", "127.0.0.1:1"], "cannot reach a Ray cluster at 127.0.0.1:1"),
+    (["--address", "no-port"], "--address takes HOST:PORT"),
+    (["--cpus-per-trial", "3"], "exceeds --cpus 2"),
+    (["--compare", "ssa,ann"], "ann not in the sweep"),
+])
+def test_bad_input_is_a_one_line_error_and_writes_nothing(tmp_path, change, said):
+    args = [*ARGS]
+    if "--address" in change:  # a cluster has its own CPUs: no --cpus
+        del args[args.index("--cpus"):args.index("--cpus") + 2]
+    for flag, value in zip(change[::2], change[1::2], strict=True):
+        if flag in args:
+            args[args.index(flag) + 1] = value
+        else:
+            args += [flag, value]
+    out = tmp_path / "new"
+    assert said in _one_line_error(invoke(*args, "--out", str(out)))
+    assert not out.exists()
+
+
+def test_an_out_holding_another_sweep_is_refused_and_left_untouched(sweep):
+    out, _ = sweep
+    before = snapshot(out)
+    args = [*ARGS]
+    args[args.index("--seeds") + 1] = "0-2"
+    assert "holds a different sweep (seeds [0, 1], not [0, 1, 2])" in _one_line_error(
+        invoke(*args, "--out", str(out)))
+    args = [*ARGS]
+    args[args.index("--steps") + 1] = "240"
+    assert "(dqn total_timesteps 120, not 240)" in _one_line_error(invoke(*args, "--out", str(out)))
+    assert snapshot(out) == before
+
+
+def test_aggregate_of_a_folder_that_is_no_sweep_is_a_one_line_error(tmp_path):
+    assert "is not a sweep folder" in _one_line_error(invoke("aggregate", str(tmp_path)))
