@@ -195,3 +195,23 @@ def test_an_out_holding_another_sweep_is_refused_and_left_untouched(sweep):
 
 def test_aggregate_of_a_folder_that_is_no_sweep_is_a_one_line_error(tmp_path):
     assert "is not a sweep folder" in _one_line_error(invoke("aggregate", str(tmp_path)))
+
+
+def test_a_trial_trains_the_weights_that_train_makes_with_the_same_settings(sweep, tmp_path):
+    # The trial runs rl.dqn.train as `spikeprof train` does; torch threads: cpus-per-trial (1) minus
+    # environment workers (none), at least 1 -- the results depend on the thread count.
+    import torch
+
+    from spikeprof.rl import dqn
+    from spikeprof.rl.run_folder import prepare_run
+
+    out, _ = sweep
+    spec = prepare_run(tmp_path / "ttsa", variant="ttsa", scenario="highway", preset="cpu", seed=1,
+                       resume=False, force=False, total_timesteps=STEPS, learning_starts=40,
+                       train_frequency=2, batch_size=8, buffer_size=500, eval_every=1000, eval_episodes=1,
+                       num_envs=1, async_envs=False, checkpoint_every=60)
+    dqn.train(spec, tmp_path / "ttsa", device="cpu", quiet=True, torch_threads=1, log=lambda line: None)
+    alone = torch.load(tmp_path / "ttsa" / "model.pt", weights_only=True)["state_dict"]
+    in_sweep = torch.load(out / "trials" / "ttsa-s1" / "model.pt", weights_only=True)["state_dict"]
+    assert alone.keys() == in_sweep.keys()
+    assert all(torch.equal(alone[k], in_sweep[k]) for k in alone)
