@@ -4,6 +4,7 @@ optimizer op updates (optimizer)."""
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 
 import torch
@@ -51,8 +52,9 @@ def _storage(t: torch.Tensor) -> int | None:
 
 class OwnerMap:
     """Which module (index) owns a tensor in the optimizer phase, by storage: its parameters, their
-    gradients, the optimizer's state, and the tensors ops derive from those (``adopt``). Storage
-    addresses are reused after a tensor is freed; a derived tensor is re-adopted by each op."""
+    gradients and the optimizer's state (``refresh``), and the tensors ops derive from those
+    (``adopt``). A derived tensor counts only while it is alive (a freed tensor's address is
+    reused by the next allocation, which may belong to another parameter)."""
 
     def __init__(self, modules: Sequence[nn.Module], optimizer: torch.optim.Optimizer | None):
         self._params: dict[int, tuple[nn.Parameter, int]] = {}
@@ -61,16 +63,17 @@ class OwnerMap:
                 if p is not None and p.numel():
                     self._params.setdefault(_storage(p), (p, index))
         self.optimizer = optimizer
-        self._by_storage: dict[int, int] = {}
+        self._fixed: dict[int, int] = {}
+        self._derived: dict[int, tuple[weakref.ref, int]] = {}
         self.refresh()
 
     def refresh(self) -> None:
         """Re-read the gradients and the optimizer's state (created lazily by its first step)."""
-        known = self._by_storage
+        fixed = self._fixed
         for key, (p, index) in self._params.items():
-            known[key] = index
+            fixed[key] = index
             if p.grad is not None and p.grad.numel():
-                known[_storage(p.grad)] = index
+                fixed[_storage(p.grad)] = index
         if self.optimizer is not None:
             for p, state in self.optimizer.state.items():
                 owner = self._params.get(_storage(p)) if isinstance(p, torch.Tensor) and p.numel() else None
@@ -78,15 +81,32 @@ class OwnerMap:
                     continue
                 for value in state.values():
                     if isinstance(value, torch.Tensor) and value.numel():
-                        known[_storage(value)] = owner[1]
+                        fixed[_storage(value)] = owner[1]
+
+    def _owner_of(self, t: torch.Tensor) -> int | None:
+        key = _storage(t)
+        if key is None:
+            return None
+        owner = self._fixed.get(key)
+        if owner is None and key in self._derived:
+            ref, derived = self._derived[key]
+            alive = ref()
+            if alive is not None and _storage(alive) == key:
+                return derived
+            del self._derived[key]
+        return owner
 
     def _find(self, tensors: Sequence[torch.Tensor]) -> int | None:
-        known = self._by_storage
         for t in tensors:
-            key = _storage(t)
-            if key in known:
-                return known[key]
+            owner = self._owner_of(t)
+            if owner is not None:
+                return owner
         return None
+
+    def _derive(self, t: torch.Tensor, owner: int, replace: bool) -> None:
+        key = _storage(t)
+        if key is not None and key not in self._fixed and (replace or self._owner_of(t) is None):
+            self._derived[key] = (weakref.ref(t), owner)
 
     def owner(self, args: tuple, default: int) -> int:
         """Owner of the first known tensor in ``args`` (re-reading the state once), else ``default``."""
@@ -100,31 +120,38 @@ class OwnerMap:
     def entries(self, args: tuple, n: int, default: int) -> list[int]:
         """Owner of each of the ``n`` entries of a ``_foreach_*`` op's tensor lists."""
         lists = [a for a in args if isinstance(a, (list, tuple)) and len(a) == n]
-        owners = [self._find([a[i] for a in lists if isinstance(a[i], torch.Tensor)]) for i in range(n)]
-        if None in owners:
+
+        def owners() -> list[int | None]:
+            return [self._find([a[i] for a in lists if isinstance(a[i], torch.Tensor)]) for i in range(n)]
+
+        found = owners()
+        if None in found:
             self.refresh()
-            owners = [self._find([a[i] for a in lists if isinstance(a[i], torch.Tensor)]) for i in range(n)]
-        return [default if o is None else o for o in owners]
+            found = owners()
+        return [default if o is None else o for o in found]
 
     def adopt(self, args: tuple, out, owner: int, outside: int) -> None:
-        """The output and the arguments of an op attributed to ``owner`` belong to it too (foreach
-        ops: entry by entry)."""
-        lists = [a for a in (*args, out) if isinstance(a, (list, tuple)) and _tensors(a)]
-        known = self._by_storage
+        """The outputs of an op attributed to ``owner`` belong to it, and so do its arguments of no
+        known owner (``_foreach_*`` ops: entry by entry)."""
+        outs = list(out) if isinstance(out, (list, tuple)) else [out]
+        lists = [a for a in args if isinstance(a, (list, tuple)) and _tensors(a)]
         if lists:
             n = len(lists[0])
             for i, o in enumerate(self.entries(tuple(lists), n, outside)):
-                if o != outside:
-                    for a in lists:
-                        if len(a) == n and (key := _storage(a[i])) is not None:
-                            known.setdefault(key, o)
+                if o == outside:
+                    continue
+                if len(outs) == n and isinstance(outs[i], torch.Tensor):
+                    self._derive(outs[i], o, replace=True)
+                for a in lists:
+                    if len(a) == n and isinstance(a[i], torch.Tensor):
+                        self._derive(a[i], o, replace=False)
             return
         if owner == outside:
             return
-        for t in _tensors((args, out)):
-            key = _storage(t)
-            if key is not None:
-                known.setdefault(key, owner)
+        for t in _tensors(outs):
+            self._derive(t, owner, replace=True)
+        for t in _tensors(args):
+            self._derive(t, owner, replace=False)
 
 
 class TrainingMode(CountingMode):

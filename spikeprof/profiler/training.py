@@ -45,8 +45,9 @@ Attribution (the same ``CountingMode``, rules and counters as a forward profile)
   neuron's row: only the forward's membrane update is counted per neuron.
 * ``optimizer``: an op goes to the module owning the parameter it updates, found by storage:
   the parameters, their gradients, the optimizer's state (``optimizer.state``), and every tensor
-  an op derives from those (``_foreach_*`` ops: entry by entry); ops touching none of them go to
-  ``OUTSIDE``.
+  an op derives from those while it is alive (``_foreach_*`` ops: entry by entry; a freed
+  temporary's address, reused for the next parameter's, is not taken for it); ops touching none
+  of them go to ``OUTSIDE``.
 
 Value-aware counting applies in backward with the forward's rules: a weight gradient
 ``x^T @ grad`` of a spike input ``x`` is ``nnz(x) x out_features`` ACs (as the forward), the input

@@ -153,6 +153,19 @@ def test_adam_counts_its_elementwise_ops_per_parameter_element(path):
     assert all(not torch.equal(a, b) for a, b in zip(before, model.parameters(), strict=True))
 
 
+def test_adam_ops_go_to_their_own_parameters_module_when_freed_memory_is_reused():
+    # torch's one-tensor-at-a-time Adam frees each parameter's sqrt / denom temporaries, and the next
+    # (smaller) parameter's temporaries reuse that memory: an owner looked up by address alone
+    # would charge them to the previous layer. Each layer: 13 ops per element, 1 per tensor.
+    torch.manual_seed(7)
+    sizes = [64, 48, 32, 24, 16, 8, 4]
+    model = nn.Sequential(*[nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True)])
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3, foreach=False)
+    result = _step(model, torch.randn(5, 64), torch.randn(5, 4), optimizer).phase("optimizer")
+    expected = {str(i): 13 * sum(p.numel() for p in layer.parameters()) + 2 for i, layer in enumerate(model)}
+    assert {lay.name: lay.other_ops for lay in result.layers} == expected
+
+
 class Block(nn.Module):
     """A parent with its own ops before (x * 3) and after (tanh) its child."""
 

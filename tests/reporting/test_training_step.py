@@ -53,11 +53,15 @@ def test_a_shipped_checkpoints_update_runs_every_phase_and_leaves_the_model_alon
     assert fwd.total("dense_macs") < bwd.total("dense_macs") < 2 * fwd.total("dense_macs")
     assert bwd.layer("head.fc1").dense_macs == 2 * fwd.layer("head.fc1").dense_macs
     assert bwd.layer("bev_conv.convs.0").dense_macs == fwd.layer("bev_conv.convs.0").dense_macs
-    # Adam: 5 adds and 8 mults per parameter element, 1 add per tensor (step counter)
-    params = [p for p in model.parameters()]
-    elements = sum(p.numel() for p in params)
+    # Adam, on the module owning each parameter: 5 adds and 8 mults per element, 1 add per tensor
     opt = result.phase("optimizer")
-    assert (opt.total("other_adds"), opt.total("other_mults")) == (5 * elements + len(params), 8 * elements)
+    for module_name, module in model.named_modules():
+        params = [p for p in module._parameters.values() if p is not None]
+        if params:
+            elements = sum(p.numel() for p in params)
+            layer = opt.layer(module_name or "(root)")
+            assert (layer.other_adds, layer.other_mults) == (5 * elements + len(params), 8 * elements)
+    assert OUTSIDE not in [lay.name for lay in opt.layers]
 
 
 def test_spike_inputs_make_the_weight_gradients_the_forwards_accumulates(profiles):
