@@ -11,3 +11,12 @@ for run in "$@"; do
   cp "runs/$run/eval.csv" "runs/$run/train.csv" "runs/$run/config.json" "reports/runs/$run/"
   spikeprof evaluate "models/$name.pt" --episodes 20 --seed 0 --out "reports/runs/$run/evaluate-20ep-seed0.csv"
 done
+# The reference reports (what each command printed: reports/*/profile-output.txt) and the CI gate's
+# baseline (3 episodes, seed 0, the default energy estimators; `spikeprof check --help`).
+profile() { echo "\$ spikeprof profile $*"; spikeprof profile "$@" 2>/dev/null; }
+profile models/ann-highway.pt models/ssa-highway.pt models/ttsa-highway.pt models/dqn-4frame-highway.pt \
+  models/dqn-1frame-highway.pt --env highway --episodes 20 --seed 0 --out reports/highway --format md \
+  > reports/highway/profile-output.txt
+profile models/ann-roundabout.pt models/ssa-roundabout.pt models/ttsa-roundabout.pt --env roundabout \
+  --episodes 20 --seed 0 --out reports/roundabout --format md > reports/roundabout/profile-output.txt
+spikeprof check models/*.pt --baseline reports/baseline.json --write-baseline --episodes 3 --seed 0

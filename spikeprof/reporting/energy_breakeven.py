@@ -47,8 +47,10 @@ NEVER, ALWAYS, EVEN, FLAT = ("never wins (d* <= 0)", "always wins (d* >= 1)", "b
 class NetLines:
     """What ``breakeven.png`` draws for one spiking run under one model, pJ per decision.
 
-    ``at0`` / ``at1``: the spike-driven layers at input density 0 / 1 (a straight line between);
-    ``counterpart``: their dense ANN counterpart; ``density``: the measured ``(net)`` input density;
+    ``at0`` / ``at1``: the spike-driven layers, all at input density 0 / 1 (a straight line between:
+    one common density, as the engine's ``(net)`` d*); ``layers``: the same layers as measured, each at
+    its own density (off that line where the layers' densities and fan-outs differ); ``counterpart``:
+    their dense ANN counterpart; ``density``: the measured ``(net)`` input density;
     ``floor`` / ``measured``: the whole net at no spikes / as profiled; ``ann``: the reference ANN
     model (None without one); ``breakeven`` / ``whole_breakeven``: d* of the two comparisons.
     """
@@ -58,6 +60,7 @@ class NetLines:
     density: float
     at0: Range
     at1: Range
+    layers: Range
     counterpart: Range
     floor: Range
     measured: Range
@@ -108,13 +111,15 @@ def net_lines(report: EnergyReport, run: RolloutProfile, model: EnergyModel) -> 
     at0 = Range.sum(snn_energy(info, lay, ctx, 0.0) for lay in layers) * scale
     at1 = Range.sum(snn_energy(info, lay, ctx, 1.0) for lay in layers) * scale
     counterpart = Range.sum(ann_energy(info, lay, ctx) for lay in layers) * scale
+    own = Range.sum(snn_energy(info, lay, ctx, lay.input_nnz / lay.input_numel) for lay in layers) * scale
     density = sum(lay.input_nnz for lay in layers) / sum(lay.input_numel for lay in layers)
     slope = at1.central - at0.central
     star = (counterpart.central - at0.central) / slope if slope > 0 else None
     floor, measured = floor_energy(run, model, ctx), report.of(run, model).total
     ann = report.of(report.reference, model).total if report.reference is not None else None
     whole = _star(ann, floor, measured, density)["central"] if ann is not None else None
-    return NetLines(run.name, model.spec, density, at0, at1, counterpart, floor, measured, ann, star, whole)
+    return NetLines(run.name, model.spec, density, at0, at1, own, counterpart, floor, measured, ann, star,
+                    whole)
 
 
 def _span(stars: dict[str, float | None]) -> tuple[float | None, float | None]:

@@ -4,9 +4,11 @@
   the models side by side, each bar the estimator's components stacked at central constants, a
   whisker from the total's low to its high end, the total and its ratio to the reference ANN on top.
 * ``breakeven.png``: one panel per spiking model and estimator, energy per decision (µJ, log scale)
-  against the input spike density (%, log scale): the spike-driven layers (a straight line in d,
-  band = low..high) against their dense counterpart, and the whole net (between its no-spike floor and
-  its measured energy) against the profiled ANN; measured points and break-even densities marked.
+  against the input spike density (%, log scale): the spike-driven layers at one common density d (a
+  straight line in d, band = low..high) against their dense counterpart, and the whole net (between its
+  no-spike floor and its measured energy) against the profiled ANN; measured points (the spike-driven
+  layers' at each layer's own density, so off the common-density line where densities and fan-outs
+  differ) and break-even densities marked.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ _COLOURS = {"mac": "#3b75af", "ac": "#e08a2c", "other": "#8c8c8c", "compute": "#
             "synaptic": "#3b75af", "neuron": "#8e6bbf", "routing": "#e0c02c", "parameters": "#c23b3b"}
 _SPARE = ("#2ca6a4", "#b5651d", "#d45087", "#666666", "#a0c4ff", "#5a3e1b")
 _MIN_DENSITY = 1e-3  # the left end of breakeven.png's density axis (0.1 %)
+_MAX_COLUMNS = 5  # breakeven.png: estimators per row of panels (more wrap onto the next row)
 
 
 def _short(value: float) -> str:
@@ -41,10 +44,10 @@ def _colour(name: str, spare: dict[str, str]) -> str:
 def plot_energy_per_decision(target: Target, report: EnergyReport) -> None:
     """Components per estimator side by side per model (see the module docstring)."""
     models, runs = report.models, report.runs
-    cols = min(len(models), 2)
+    cols = min(len(models), 2 if len(models) <= 4 else 3)
     rows = math.ceil(len(models) / cols)
-    width = max(3.8, 1.05 * len(runs) + 1.6)
-    _, fig = new_figure(width * cols + 0.4, 3.5 * rows + 0.6)
+    width, height = max(3.8, 1.05 * len(runs) + 1.6), 3.5 * rows + 0.7
+    _, fig = new_figure(width * cols + 0.4, height)
     axes = fig.subplots(rows, cols, squeeze=False)
     spare: dict[str, str] = {}
     labels = [f"{run.name}\n({run.variant})" for run in runs]
@@ -82,7 +85,7 @@ def plot_energy_per_decision(target: Target, report: EnergyReport) -> None:
     vs = f"; above each bar: total (µJ) and ratio to {ref.name} [low, high]" if ref is not None else ""
     fig.suptitle(f"Energy per decision by estimator ({report.table.name} compute table)\nbars: components at "
                  f"central constants; whiskers: every constant at its low..high end{vs}", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.55 / height))
     save_png(fig, target)
 
 
@@ -111,8 +114,7 @@ def _panel(ax: Any, lines: NetLines, ann_name: str | None) -> None:
     c = lines.counterpart
     _band(ax, pct, [c.low / 1e6] * len(xs), [c.central / 1e6] * len(xs), [c.high / 1e6] * len(xs), "#3b75af",
           "their dense counterpart", "--")
-    measured = lines.at0.central + (lines.at1.central - lines.at0.central) * lines.density
-    ax.plot([100 * lines.density], [measured / 1e6], "o", color="#3b75af", ms=5, zorder=4)
+    ax.plot([100 * lines.density], [lines.layers.central / 1e6], "o", color="#3b75af", ms=5, zorder=4)
     if lines.ann is not None:
         f, m, d = lines.floor, lines.measured, lines.density
 
@@ -148,30 +150,36 @@ def plot_breakeven(target: Target, report: EnergyReport, found: Sequence[NetLine
     runs = list(dict.fromkeys(lines.run for lines in found))
     specs = [m.spec for m in report.models]
     by = {(lines.run, lines.spec): lines for lines in found}
-    _, fig = new_figure(3.3 * max(len(specs), 1) + 0.6, 3.0 * max(len(runs), 1) + 0.9)
+    cols = min(max(len(specs), 1), _MAX_COLUMNS)
+    per_run = math.ceil(len(specs) / cols)  # rows of panels per spiking model
+    height = 3.0 * max(len(runs) * per_run, 1) + 1.1
+    _, fig = new_figure(3.3 * cols + 0.6, height)
     if not found:
         fig.suptitle("Break-even input spike density")
         fig.text(0.5, 0.5, "no spiking model with spike-driven synaptic layers", ha="center", va="center")
         return save_png(fig, target)
-    axes = fig.subplots(len(runs), len(specs), squeeze=False)
+    axes = fig.subplots(len(runs) * per_run, cols, squeeze=False)
+    for ax in axes.flat:
+        ax.set_visible(False)
     ann = report.reference.name if report.reference is not None else None
     for i, run in enumerate(runs):
-        for j, spec in enumerate(specs):
-            ax = axes[i][j]
+        for k, spec in enumerate(specs):
             lines = by.get((run, spec))
             if lines is None:
-                ax.set_visible(False)
                 continue
+            ax = axes[i * per_run + k // cols][k % cols]
+            ax.set_visible(True)
             _panel(ax, lines, ann)
             ax.set_title(f"{run}: {spec}", fontsize=8.5)
-            if i == len(runs) - 1:
-                ax.set_xlabel("input spike density, % (log)", fontsize=8)
-            if j == 0:
+            ax.set_xlabel("input spike density, % (log)", fontsize=7.5)
+            if k % cols == 0:
                 ax.set_ylabel("µJ per decision (log)", fontsize=8)
             ax.tick_params(labelsize=7)
-    handles, labels = axes[0][0].get_legend_handles_labels()
+    shown = [ax for ax in axes.flat if ax.get_visible()]
+    handles, labels = max((ax.get_legend_handles_labels() for ax in shown), key=lambda hl: len(hl[1]))
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7.5, frameon=False)
-    fig.suptitle("Energy against input spike density (dots: measured; dotted: break-even d*; whole net: "
-                 "linear from its no-spike floor through the measured point; bands: low..high)", fontsize=9)
-    fig.tight_layout(rect=(0, 0.06, 1, 0.97))
+    fig.suptitle("Energy against input spike density (bands: low..high; dots: measured, each layer at its "
+                 "own density; dotted: break-even d*)\nspike-driven layers: all at one common density d; "
+                 "whole net: linear from its no-spike floor through the measured point", fontsize=9)
+    fig.tight_layout(rect=(0, 0.45 / height, 1, 1 - 0.6 / height))
     save_png(fig, target)

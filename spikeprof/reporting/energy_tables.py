@@ -130,13 +130,18 @@ def markdown_energy(report: EnergyReport, breakeven: Sequence[dict[str, Any]]) -
 def _breakeven_section(report: EnergyReport, breakeven: Sequence[dict[str, Any]]) -> list[str]:
     if not breakeven:
         return []
+    ann = report.reference.name if report.reference else "the ANN"
     lines = ["## Break-even input spike density", "",
-             "`(net)`: every spike-driven synaptic layer against its dense counterpart (the same layer, "
-             "one step per decision, MACs); `(whole net)`: the whole spiking net against "
-             f"{report.reference.name if report.reference else 'the ANN'} (floor: no spikes at all). "
-             "Per layer: `breakeven.csv`; plot: `breakeven.png`.", "",
-             "| spiking model | estimator | layers | measured d | d* [low, high] | verdict | floor µJ | ANN µJ |",
-             "|---|---|---|---|---|---|---|---|"]
+             "d: input spike density of the spike-driven synaptic layers (non-zero inputs / inputs). "
+             "Spike-driven vs counterpart (`(net)`): all those layers at one common d against the same "
+             "layers run densely for one step per decision (MACs); the SNN figure is at each layer's own "
+             f"measured density. Whole vs {ann} (`(whole net)`): the whole spiking net, linear in d from its "
+             "floor (no spikes at all) through its measured energy. d* <= 0 (`none`): it never wins, even "
+             "without spikes. [low, high]: d* with every constant at its low end and at its high end, the "
+             "smaller first (a sensitivity; the central d* need not lie between them). Per layer: "
+             "`breakeven.csv`; plot: `breakeven.png`.", "",
+             "| spiking model | estimator | compared | measured d | d* [low, high] | verdict | SNN µJ | "
+             "floor µJ | ANN µJ |", "|---|---|---|---|---|---|---|---|---|"]
     for row in breakeven:
         if row["layer"] not in (NET, WHOLE):
             continue
@@ -147,7 +152,8 @@ def _breakeven_section(report: EnergyReport, breakeven: Sequence[dict[str, Any]]
         versus = ("spike-driven vs counterpart" if row["versus"] == COUNTERPART
                   else f"whole vs {row['versus']}")
         lines.append(f"| {row['model']} | {row['estimator']} | {versus} | {_pct(row['density'])} | {star} | "
-                     f"{row['verdict']} | {row['floor_pj'] / 1e6:.4g} | {row['ann_pj'] / 1e6:.4g} |")
+                     f"{row['verdict']} | {row['snn_pj'] / 1e6:.4g} | {row['floor_pj'] / 1e6:.4g} | "
+                     f"{row['ann_pj'] / 1e6:.4g} |")
     return [*lines, ""]
 
 
