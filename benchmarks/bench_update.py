@@ -1,23 +1,26 @@
-"""Time of one DQN update per network variant, and the spiking/ANN ratio, measured in one run.
+"""Time of one DQN update and one greedy action per network variant, both code paths, in one run.
 
 One update = online forward (train mode) + Huber TD loss + backward + Adam step, plus the target
-network's forward under ``no_grad``, on random uint8 observations of the preset's shapes.
-Reported: the median over ``--repeats`` timed updates after one warm-up, in seconds, and the
-ratio to the ANN's median at the same preset and batch. Timings on a shared machine are noisy:
-compare the ratios within one run.
+network's forward under ``no_grad``, on random uint8 observations of the preset's shapes; one
+action = a batch-1 forward of the eval-mode net under ``no_grad`` (what ``act`` and the greedy
+rollouts run). Reported: medians over ``--repeats`` timed calls after one warm-up, in seconds
+(actions in ms), and the ratio to the ANN's update at the same preset and batch.
 
-Each variant is timed on both neuron paths (``--paths``): ``reference`` (the per-step graph) and
-``fused`` (the multi-step kernels of ``spikeprof.nets.lif_kernels``), on the same model and inputs,
-their repeats interleaved so drift hits both alike; printed: both medians, the speed-up and each
-path's ratio to the ANN (the ANN has no neurons: its two columns show the noise).
+Each variant is timed on two paths (``--paths``), on the same model and inputs, their repeats
+interleaved so that drift hits both alike:
 
+* ``reference``: the pure-PyTorch per-step path (``fused_kernels(False)``, the C kernels of
+  ``spikeprof.nets.native`` switched off): what the code did before the speed work, bit for bit
+  the same spikes;
+* ``fused``: the default: fused multi-step neuron kernels, TTSA's attention map in one C kernel,
+  SSA's cheaper product order, the C rate encoder.
+
+The process keeps freed memory for reuse (``spikeprof.rl.memory.keep_freed_memory``, as a training
+run does) unless ``--default-malloc``. The targets of issue 12 are checked on the paper preset at
+batch 32 and printed at the end. The machine is shared: compare within one run.
+
+    python benchmarks/bench_update.py --presets paper --batches 32 --variants ann,ssa,ttsa
     python benchmarks/bench_update.py                       # both presets, batch 32 and 64
-    python benchmarks/bench_update.py --presets paper --batches 32 --variants ann,ssa,ttsa --threads 1
-
-``THP_MEM_ALLOC_ENABLE=1`` (PyTorch's transparent-huge-page allocation for large CPU tensors) is
-set before torch is imported unless ``--no-thp``: the spiking nets' large temporaries (the TTSA
-attention map is 14 M floats per step at the paper preset, batch 32) otherwise spend much of
-their time in page faults.
 """
 
 from __future__ import annotations
@@ -27,28 +30,33 @@ import os
 import statistics
 import sys
 import time
+from contextlib import contextmanager
 
 PARSER = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 PARSER.add_argument("--presets", default="cpu,paper")
 PARSER.add_argument("--batches", default="32,64")
 PARSER.add_argument("--variants", default="ann,ssa,ssa:kv_first,ttsa,dqn-4frame,dqn-1frame")
-PARSER.add_argument("--repeats", type=int, default=3)
-PARSER.add_argument("--paths", default="reference,fused", help="neuron paths to time: reference, fused")
-PARSER.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
-PARSER.add_argument("--no-thp", action="store_true", help="do not enable huge-page allocations")
+PARSER.add_argument("--repeats", type=int, default=5)
+PARSER.add_argument("--paths", default="reference,fused", help="code paths to time: reference, fused")
+PARSER.add_argument("--threads", type=int, default=1, help="torch threads (a training run's learner: 1)")
+PARSER.add_argument("--default-malloc", action="store_true", help="leave glibc's malloc settings alone")
+PARSER.add_argument("--thp", action="store_true", help="THP_MEM_ALLOC_ENABLE=1 (huge pages for big tensors)")
 ARGS = PARSER.parse_args()
-if not ARGS.no_thp:
-    os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
+if ARGS.thp:
+    os.environ["THP_MEM_ALLOC_ENABLE"] = "1"  # read once, at torch's first allocation
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from gymnasium import spaces  # noqa: E402
 
-from spikeprof.nets import build  # noqa: E402
+from spikeprof.nets import build, native  # noqa: E402
 from spikeprof.nets.lif_kernels import fused_kernels  # noqa: E402
+from spikeprof.rl.memory import keep_freed_memory  # noqa: E402
 from spikeprof.sim.actions import NUM_ACTIONS  # noqa: E402
 
 SHAPES = {"paper": ((1, 128, 128), (3, 150, 150)), "cpu": ((1, 64, 64), (3, 75, 75))}
+TARGETS = {"ttsa": 0.6, "ssa": 0.6}  # s per update, paper preset, batch 32
+RATIO_TARGET, ACTION_TARGET_MS = 5.0, 8.0  # spiking / ANN update; greedy TTSA action, paper preset
 
 
 def obs_space(preset: str) -> spaces.Dict:
@@ -62,27 +70,39 @@ def obs_space(preset: str) -> spaces.Dict:
     )
 
 
-PATHS = {"reference": False, "fused": True}
+@contextmanager
+def code_path(path: str):
+    """``reference``: fused kernels off and the C kernels unavailable; ``fused``: the defaults."""
+    lib, fused = native.lib(), path == "fused"
+    native._LIB = lib if fused else None
+    try:
+        with fused_kernels(fused):
+            yield
+    finally:
+        native._LIB = lib
 
 
-def time_update(spec: str, preset: str, batch: int, repeats: int, paths: list[str]) -> dict[str, float]:
-    """Median seconds of one DQN update of ``spec`` (``variant`` or ``variant:ssa_order``) per path."""
+def time_variant(spec: str, preset: str, batch: int, repeats: int, paths: list[str]) -> dict[str, tuple]:
+    """Per path: (median s of one update, median ms of one greedy action) of ``spec`` (``variant`` or
+    ``variant:ssa_order``)."""
     variant, _, order = spec.partition(":")
     overrides = {"ssa_order": order} if order else {}
     torch.manual_seed(0)
     space = obs_space(preset)
-    online, target = build(variant, space, **overrides), build(variant, space, **overrides)
+    online, target, actor = (build(variant, space, **overrides) for _ in range(3))
     target.load_state_dict(online.state_dict())
-    optimiser = torch.optim.Adam(online.parameters(), lr=1e-4)
+    actor.load_state_dict(online.state_dict())
+    actor.eval()
+    optimiser = torch.optim.Adam(online.parameters(), lr=1e-4, foreach=True)
     gen = torch.Generator().manual_seed(0)
 
-    def images() -> dict[str, torch.Tensor]:
-        shape = lambda k: (batch, *space[k].shape)  # noqa: E731
+    def images(n: int) -> dict[str, torch.Tensor]:
         return {
-            k: torch.randint(0, 256, shape(k), generator=gen, dtype=torch.uint8) for k in online.input_keys
+            k: torch.randint(0, 256, (n, *space[k].shape), generator=gen, dtype=torch.uint8)
+            for k in online.input_keys
         }
 
-    obs, next_obs = images(), images()
+    obs, next_obs, one = images(batch), images(batch), images(1)
     actions = torch.randint(0, NUM_ACTIONS, (batch,), generator=gen)
     rewards = torch.rand(batch, generator=gen)
 
@@ -95,48 +115,73 @@ def time_update(spec: str, preset: str, batch: int, repeats: int, paths: list[st
         loss.backward()
         optimiser.step()
 
-    times: dict[str, list[float]] = {path: [] for path in paths}
+    def act() -> None:
+        with torch.no_grad():
+            actor(one).argmax(dim=1)
+
+    times: dict[str, tuple[list[float], list[float]]] = {path: ([], []) for path in paths}
     for repeat in range(repeats + 1):  # repeat 0 warms up (allocator, oneDNN primitive caches)
         for path in paths:
-            with fused_kernels(PATHS[path]):
+            with code_path(path):
                 start = time.perf_counter()
                 update()
-                if repeat:
-                    times[path].append(time.perf_counter() - start)
-    return {path: statistics.median(seconds) for path, seconds in times.items()}
+                middle = time.perf_counter()
+                for _ in range(5):
+                    act()
+                end = time.perf_counter()
+            if repeat:
+                times[path][0].append(middle - start)
+                times[path][1].append((end - middle) / 5 * 1e3)
+    return {path: (statistics.median(u), statistics.median(a)) for path, (u, a) in times.items()}
 
 
 def main() -> int:
-    if ARGS.threads:
-        torch.set_num_threads(ARGS.threads)
+    torch.set_num_threads(ARGS.threads)
+    malloc = "default" if ARGS.default_malloc else f"keep freed memory: {keep_freed_memory()}"
     specs = ARGS.variants.split(",")
     paths = ARGS.paths.split(",")
-    unknown = set(paths) - set(PATHS)
+    unknown = set(paths) - {"reference", "fused"}
     if unknown:
-        PARSER.error(f"unknown path(s) {', '.join(sorted(unknown))}; valid: {', '.join(PATHS)}")
+        PARSER.error(f"unknown path(s) {', '.join(sorted(unknown))}; valid: reference, fused")
     print(
-        f"# one DQN update (online fwd+bwd+Adam, target fwd), median of {ARGS.repeats}; "
-        f"torch {torch.__version__}, {torch.get_num_threads()} threads, "
-        f"THP_MEM_ALLOC_ENABLE={os.environ.get('THP_MEM_ALLOC_ENABLE', '0')}"
+        f"# one DQN update (online fwd+bwd+Adam, target fwd) and one greedy action (batch 1), medians of "
+        f"{ARGS.repeats}; torch {torch.__version__}, {torch.get_num_threads()} thread(s), malloc {malloc}, "
+        f"THP {os.environ.get('THP_MEM_ALLOC_ENABLE', '0')}, "
+        f"C kernels {'built' if native.lib() else 'absent'}"
     )
     header = "".join(f" {path[:9] + ' s':>11}" for path in paths)
     header += f" {'speed-up':>8}" if len(paths) == 2 else ""
     header += "".join(f" {path[:9] + '/ann':>13}" for path in paths)
+    header += "".join(f" {'act ms ' + path[:3]:>10}" for path in paths)
     print(f"{'preset':<6} {'batch':>5} {'variant':<14}{header}")
+    checks = []
     for preset in ARGS.presets.split(","):
         for batch in (int(b) for b in ARGS.batches.split(",")):
-            ann: dict[str, float] | None = None
+            ann: dict[str, tuple] | None = None
             for spec in specs:
-                seconds = time_update(spec, preset, batch, ARGS.repeats, paths)
+                got = time_variant(spec, preset, batch, ARGS.repeats, paths)
                 if spec == "ann":
-                    ann = seconds
-                row = "".join(f" {seconds[path]:11.3f}" for path in paths)
+                    ann = got
+                row = "".join(f" {got[path][0]:11.3f}" for path in paths)
                 if len(paths) == 2:
-                    row += f" {seconds[paths[0]] / seconds[paths[1]]:7.2f}x"
+                    row += f" {got[paths[0]][0] / got[paths[1]][0]:7.2f}x"
                 row += "".join(
-                    f" {seconds[path] / ann[path]:12.2f}x" if ann else f" {'-':>13}" for path in paths
+                    f" {got[path][0] / ann[path][0]:12.2f}x" if ann else f" {'-':>13}" for path in paths
                 )
+                row += "".join(f" {got[path][1]:10.2f}" for path in paths)
                 print(f"{preset:<6} {batch:>5} {spec:<14}{row}", flush=True)
+                if preset == "paper" and batch == 32 and "fused" in got and spec in TARGETS:
+                    seconds, act_ms = got["fused"]
+                    limit = TARGETS[spec]
+                    checks.append(f"{spec} update {seconds:.3f} s <= {limit} s: {seconds <= limit}")
+                    if ann:
+                        ratio = seconds / ann["fused"][0]
+                        checks.append(f"{spec}/ann {ratio:.2f}x <= {RATIO_TARGET}x: {ratio <= RATIO_TARGET}")
+                    if spec == "ttsa":
+                        ok = act_ms <= ACTION_TARGET_MS
+                        checks.append(f"ttsa action {act_ms:.2f} ms <= {ACTION_TARGET_MS} ms: {ok}")
+    if checks:
+        print("# targets (paper preset, batch 32, fused path):", "; ".join(checks))
     return 0
 
 

@@ -23,10 +23,9 @@ from torch import nn
 
 from spikeprof.nets import lif_kernels
 from spikeprof.nets.blocks import time_batched
+from spikeprof.nets.native import watched
 from spikeprof.nets.neurons import BinaryLeaky, TernaryLeaky, step_over_time
 from spikeprof.nets.ttsa_kernel import attention_map_product, unobserved
-
-_stack_len = torch._C._len_torch_dispatch_stack
 
 
 class Scale(nn.Module):
@@ -124,7 +123,7 @@ class SpikingCrossAttention(_SpikingAttentionBase):
         q, k, v = (x.reshape(-1, *x.shape[2:]) for x in (q, k, v))
         # Binary spikes: both orders give the same exact integers. Unless a dispatch mode (an op counter)
         # watches, take the cheap one; the gradients then differ by float rounding only.
-        if self.order == "qk_first" and (_stack_len() or not lif_kernels.fused_enabled()):
+        if self.order == "qk_first" and (watched() or not lif_kernels.fused_enabled()):
             mixed = torch.bmm(torch.bmm(q, k.transpose(-2, -1)), v)
         else:
             mixed = torch.bmm(q, torch.bmm(k.transpose(-2, -1), v))

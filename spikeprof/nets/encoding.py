@@ -77,27 +77,19 @@ class BernoulliRateEncoder(nn.Module):
 
 _UINT8_STEP = 16843009  # (2**32 - 1) / 255, exactly
 
-# Offsets in a CPU generator's state (``Generator.get_state()``): its mt19937 words, ``left``, ``next``.
-_LEFT, _NEXT, _WORDS = slice(8, 12), slice(16, 24), slice(24, 24 + 624 * 8)
-_RNG_OK: bool | None = None
-
-
 def _encode_native(image: torch.Tensor, steps: int, gen: torch.Generator) -> torch.Tensor:
     """``_encode_uint8`` in one C pass (``native.rate_encode_u8``): draws the same mt19937 numbers as
-    ``random_`` and leaves ``gen`` where ``random_`` leaves it."""
+    ``random_`` from the generator's state and leaves ``gen`` where ``random_`` leaves it."""
     state = gen.get_state()
-    words = state[_WORDS].view(torch.int64).to(torch.int32)  # the state's uint32 words, stored as uint64
-    left = state[_LEFT].view(torch.int32).clone()
-    nxt = state[_NEXT].view(torch.int64).clone()
     image = image.contiguous()
     spikes = torch.empty((steps, *image.shape), dtype=torch.float32)
-    native.lib().rate_encode_u8(steps, image.numel(), *(ctypes.c_void_p(t.data_ptr()) for t in
-                                                        (image, words, left, nxt, spikes)))
-    state[_WORDS].view(torch.int64).copy_(words.to(torch.int64) & 0xFFFFFFFF)
-    state[_LEFT].view(torch.int32).copy_(left)
-    state[_NEXT].view(torch.int64).copy_(nxt)
+    native.lib().rate_encode_u8(steps, image.numel(), ctypes.c_void_p(image.data_ptr()),
+                                ctypes.c_void_p(state.data_ptr()), ctypes.c_void_p(spikes.data_ptr()))
     gen.set_state(state)
     return spikes.flatten(0, 1)
+
+
+_RNG_OK: bool | None = None
 
 
 def native_rng_ok() -> bool:
@@ -118,7 +110,7 @@ def native_rng_ok() -> bool:
                 if not torch.equal(got, want.flatten(0, 1)):
                     return False
             _RNG_OK = torch.equal(mine.get_state(), theirs.get_state())
-    return _RNG_OK and native.lib() is not None
+    return _RNG_OK and native.usable()
 
 
 def seed_encoders(model: nn.Module, seed: int | None) -> int:

@@ -36,15 +36,20 @@ from contextlib import contextmanager
 import torch
 from torch.autograd.function import once_differentiable
 
+from spikeprof.nets import native
+from spikeprof.nets.native import ptr
+
 _ONE = torch.ones(())
 
-_FUSED = False
-"""Module-wide default: neuron calls use these kernels (a neuron's ``fused`` overrides). Off: on one
-CPU thread at the paper preset (batch 32) the kernels alone are faster (binary 1.1-1.2x, ternary
-2.6x, fwd+bwd), and a whole DQN update is 1.02x (SSA) / 1.07x (TTSA) faster when freed memory is
-reused, but with glibc's default allocation their ``[T*B, ...]`` buffers exceed the mmap threshold
-that the per-step blocks stay under, and the page faults on them make the update slower
-(``benchmarks/bench_update.py`` measures both paths)."""
+_FUSED = True
+"""Module-wide default: the fast paths (a neuron's ``fused`` overrides for its own calls). On: multi-step
+neuron calls use these kernels, TTSA's attention map the C kernel of ``ttsa_kernel`` and SSA the
+cheaper product order (both only where no dispatch mode or hook watches); off: the per-step
+reference path everywhere. Same spikes and membranes bit for bit either way (tests), gradients to
+float rounding. Measured on the 2-core machine (shared; ``benchmarks/bench_update.py``, one thread,
+batch 32, glibc told to keep freed memory, ``spikeprof.rl.memory``): a cpu-preset TTSA update
+0.12-0.13 s off, 0.10 s on; the kernels alone were 1.1-1.2x (binary) and 2.6x (ternary) faster
+than the per-step graph (fwd + bwd, paper preset)."""
 
 
 def fused_enabled() -> bool:
@@ -117,6 +122,48 @@ def _reverse_recurrence(ctx, grad_spk, grad_mem, surrogate_into):
     return grad, grad_mem0
 
 
+_GRAIN = 1 << 16
+"""Elements per thread at least when a C LIF kernel is split across threads."""
+
+
+def _native_ok(*tensors: torch.Tensor | None) -> bool:
+    """Whether the C LIF kernels (``native.lif_forward`` / ``lif_backward``) take these tensors."""
+    return native.usable() and all(
+        x is None or (x.dtype == torch.float32 and x.device.type == "cpu") for x in tensors
+    )
+
+
+def _native_forward(ctx, ternary, current, mem0, spk0, steps, beta, thp, thn, inplace):
+    """Both neurons' forward in one C call: the trace (``current`` itself in place) and the spikes."""
+    if not inplace:
+        current = current.contiguous()
+    elif not current.is_contiguous():
+        raise ValueError("an in-place LIF call needs a contiguous current")
+    mem0, spk0 = (None, None) if mem0 is None else (mem0.contiguous(), spk0.contiguous())
+    trace = current if inplace else torch.empty_like(current)
+    spk = torch.empty_like(current)
+    n = current.numel() // steps
+    args = (int(ternary), steps, n, ptr(current), ptr(mem0), ptr(spk0), beta, thp, thn, ptr(trace), ptr(spk))
+    native.split_run(native.lib().lif_forward, n, args, grain=_GRAIN)
+    return _outputs(ctx, current, trace, spk, steps, inplace)
+
+
+def _native_backward(ctx, ternary, grad_spk, grad_mem, thp, thn):
+    """Both neurons' backward in one C call: the gradients of (current, mem0)."""
+    (trace,) = ctx.saved_tensors
+    steps, beta = ctx.steps, ctx.beta
+    n = trace.numel() // steps
+    grad_spk = None if grad_spk is None else grad_spk.contiguous()
+    grad_mem = None if grad_mem is None else grad_mem.contiguous()
+    last, whole = (None, grad_mem) if ctx.whole_trace else (grad_mem, None)
+    grad = torch.empty_like(trace)
+    args = (int(ternary), steps, n, ptr(trace), ptr(grad_spk), ptr(last), ptr(whole), beta, thp, thn,
+            ctx.alpha, ptr(grad))
+    native.split_run(native.lib().lif_backward, n, args, grain=_GRAIN)
+    grad_mem0 = torch.mul(grad[: trace.shape[0] // steps], beta) if ctx.needs_input_grad[1] else None
+    return grad, grad_mem0
+
+
 def _outputs(ctx, current, trace, spk, steps, inplace):
     """Save the trace, and return (spikes, last membrane) or, in place, (spikes, whole trace)."""
     ctx.save_for_backward(trace)
@@ -142,6 +189,8 @@ class BinaryLIFSteps(torch.autograd.Function):
     def forward(ctx, current, mem0, spk0, steps, beta, threshold, alpha, inplace):  # type: ignore[override]
         ctx.set_materialize_grads(False)  # the membrane output is usually unused: no zero tensor for it
         ctx.steps, ctx.beta, ctx.threshold, ctx.alpha = steps, beta, threshold, alpha
+        if _native_ok(current, mem0, spk0):
+            return _native_forward(ctx, False, current, mem0, spk0, steps, beta, threshold, 0.0, inplace)
         size = current.shape[0] // steps
         trace = current if inplace else torch.empty(current.shape, dtype=current.dtype, device=current.device)
         spk = torch.empty(current.shape, dtype=current.dtype, device=current.device)
@@ -161,6 +210,9 @@ class BinaryLIFSteps(torch.autograd.Function):
     @once_differentiable
     def backward(ctx, grad_spk, grad_mem):  # type: ignore[override]
         threshold, alpha = ctx.threshold, ctx.alpha
+        if _native_ok():  # at backward time: a watching dispatch mode sees the PyTorch ops
+            grad, grad_mem0 = _native_backward(ctx, False, grad_spk, grad_mem, threshold, 0.0)
+            return grad, grad_mem0, None, None, None, None, None, None
 
         def surrogate_into(out, grad_spk_t, mem_t):
             atan_backward(grad_spk_t, mem_t, threshold, alpha, out=out)
@@ -183,6 +235,8 @@ class TernaryLIFSteps(torch.autograd.Function):
     def forward(ctx, current, mem0, spk0, steps, beta, th_pos, th_neg, alpha):  # type: ignore[override]
         ctx.set_materialize_grads(False)
         ctx.steps, ctx.beta, ctx.th_pos, ctx.th_neg, ctx.alpha = steps, beta, th_pos, th_neg, alpha
+        if _native_ok(current, mem0, spk0):
+            return _native_forward(ctx, True, current, mem0, spk0, steps, beta, th_pos, th_neg, False)
         size = current.shape[0] // steps
         like = {"dtype": current.dtype, "device": current.device}
         trace, spk = torch.empty(current.shape, **like), torch.empty(current.shape, **like)
@@ -208,6 +262,9 @@ class TernaryLIFSteps(torch.autograd.Function):
     @once_differentiable
     def backward(ctx, grad_spk, grad_mem):  # type: ignore[override]
         th_pos, th_neg, alpha = ctx.th_pos, ctx.th_neg, ctx.alpha
+        if _native_ok():  # at backward time: a watching dispatch mode sees the PyTorch ops
+            grad, grad_mem0 = _native_backward(ctx, True, grad_spk, grad_mem, th_pos, th_neg)
+            return grad, grad_mem0, None, None, None, None, None, None
         scratch = []
 
         def surrogate_into(out, grad_spk_t, mem_t):

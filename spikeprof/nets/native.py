@@ -1,5 +1,5 @@
-"""Small C kernels, compiled on first use (``cc``) and loaded with ctypes: TTSA's attention map and
-the Bernoulli rate encoder.
+"""Small C kernels (``c_kernels.SOURCE``), compiled on first use (``cc``) and loaded with ctypes:
+TTSA's attention map, the LIF neurons' multi-step recurrence and the Bernoulli rate encoder.
 
 ``lib()`` returns the loaded library, or None when there is no C compiler, the build fails, or
 ``SPIKEPROF_NATIVE=0``; callers then take their pure-PyTorch reference paths. The shared object
@@ -25,6 +25,10 @@ paper preset) as the forward computes it, then runs the reverse-time recurrence 
 ``lif_kernels`` (arctangent surrogate, ``beta`` carried back) and the three product gradients,
 vectorised over keys; equal to autograd's to float rounding (the sums run in another order).
 
+``lif_forward`` / ``lif_backward`` are ``lif_kernels``' recurrences, the same operations per element
+in the same order (bit for bit forward), in one call for all T steps instead of a few PyTorch ops
+per step. They and the others run only while no dispatch mode watches (``usable``).
+
 ``rate_encode_u8`` draws the encoder's uniform integers from a torch CPU generator's own mt19937
 state (the numbers ``Tensor.random_`` would draw, leaving the generator where it would) and
 compares them with the pixels' thresholds in the same pass (``encoding`` checks it against
@@ -39,242 +43,55 @@ import os
 import platform
 import subprocess
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-SOURCE = r"""
-#include <math.h>
-#include <stddef.h>
-#include <string.h>
-#ifdef __AVX512F__
-#include <immintrin.h>
-#endif
+import torch
 
-/* Layouts (float32, contiguous; Nqp = queries padded with zeros to a multiple of L; D = 4):
-   forward: qT, outT [T][BH][D][Nqp]; k, v [T][BH][Nk][D]. One block = L queries of one
-   batch-head; its membrane [Nk][L] stays in L1 over the T steps. */
-#define L 16
-#define D 4
+from spikeprof.nets.c_kernels import SOURCE
 
-#ifdef __AVX512F__
-typedef __m512 vec;
-typedef __mmask16 mask;
-#define LOAD(p) _mm512_loadu_ps(p)
-#define STORE(p, x) _mm512_storeu_ps(p, x)
-#define SET1(x) _mm512_set1_ps(x)
-#define ZERO() _mm512_setzero_ps()
-#define MUL(a, b) _mm512_mul_ps(a, b)
-#define ADD(a, b) _mm512_add_ps(a, b)
-#define SUB(a, b) _mm512_sub_ps(a, b)
-#define DIV(a, b) _mm512_div_ps(a, b)
-#define FMA(a, b, c) _mm512_fmadd_ps(a, b, c)
-#define GT(a, b) _mm512_cmp_ps_mask(a, b, _CMP_GT_OQ)
-#define MASK_ADD(a, m, b) _mm512_mask_add_ps(a, m, a, b)
-#define MASK_SUB(a, m, b) _mm512_mask_sub_ps(a, m, a, b)
-#define HSUM(a) _mm512_reduce_add_ps(a)
-/* 1 / x: 14-bit estimate and one Newton step (a gradient: float rounding suffices) */
-static inline vec RCP(vec x) {
-    vec r = _mm512_rcp14_ps(x);
-    return _mm512_mul_ps(r, _mm512_fnmadd_ps(x, r, _mm512_set1_ps(2.0f)));
-}
-#else /* portable: one lane at a time, the same operations */
-typedef struct { float x[L]; } vec;
-typedef struct { unsigned char x[L]; } mask;
-#define LANES(expr) ({ vec r_; for (int l_ = 0; l_ < L; l_++) r_.x[l_] = (expr); r_; })
-static inline vec LOAD(const float *p) { vec r; memcpy(r.x, p, sizeof r.x); return r; }
-static inline void STORE(float *p, vec a) { memcpy(p, a.x, sizeof a.x); }
-static inline vec SET1(float s) { vec r; for (int l = 0; l < L; l++) r.x[l] = s; return r; }
-#define ZERO() SET1(0.0f)
-#define MUL(a, b) LANES((a).x[l_] * (b).x[l_])
-#define ADD(a, b) LANES((a).x[l_] + (b).x[l_])
-#define SUB(a, b) LANES((a).x[l_] - (b).x[l_])
-#define DIV(a, b) LANES((a).x[l_] / (b).x[l_])
-#define FMA(a, b, c) LANES(fmaf((a).x[l_], (b).x[l_], (c).x[l_]))
-static inline mask GT(vec a, vec b) {
-    mask m;
-    for (int l = 0; l < L; l++) m.x[l] = a.x[l] > b.x[l];
-    return m;
-}
-#define MASK_ADD(a, m, b) LANES((m).x[l_] ? (a).x[l_] + (b).x[l_] : (a).x[l_])
-#define MASK_SUB(a, m, b) LANES((m).x[l_] ? (a).x[l_] - (b).x[l_] : (a).x[l_])
-static inline float HSUM(vec a) { float s = 0.0f; for (int l = 0; l < L; l++) s += a.x[l]; return s; }
-#define RCP(a) LANES(1.0f / (a).x[l_])
-#endif
+_POOL: ThreadPoolExecutor | None = None
+_stack_len = torch._C._len_torch_dispatch_stack
 
-/* Bernoulli rate code of a uint8 image: out[t][e] = 1.0 if draw[t][e] < x[e] * (2^32 - 1) / 255 - 2^31
-   (the threshold exact in int64, then int32), else 0.0; t < T, e < n. The int32 draws are those of
-   torch's Tensor.random_(-2^63, 2^63 - 1) on a CPU generator (its mt19937: state, left, next), two per
-   int64 draw, low word first; mt advances the generator as torch does. */
-typedef struct { unsigned int *state; int *left; unsigned long long *next; } mt;
 
-static void mt_twist(unsigned int *s) {
-    enum { N = 624, M = 397 };
-#define MT_TWIST(u, v) ((((u) & 0x80000000u) | ((v) & 0x7fffffffu)) >> 1 ^ ((v) & 1u ? 0x9908b0dfu : 0u))
-    for (int i = 0; i < N - M; i++) s[i] = s[i + M] ^ MT_TWIST(s[i], s[i + 1]);
-    for (int i = N - M; i < N - 1; i++) s[i] = s[i + M - N] ^ MT_TWIST(s[i], s[i + 1]);
-    s[N - 1] = s[M - 1] ^ MT_TWIST(s[N - 1], s[0]);
-#undef MT_TWIST
-}
+def watched() -> bool:
+    """Whether a ``TorchDispatchMode`` is active (an op-counting profiler, say): it should then see
+    the reference paths' aten ops, not a C call or a cheaper formulation."""
+    return _stack_len() > 0
 
-/* the next n outputs of the generator into out */
-static void mt_fill(mt g, unsigned int *out, size_t n) {
-    while (n) {
-        if (*g.left == 1) { /* the next output would twist first */
-            mt_twist(g.state);
-            *g.left = 625;
-            *g.next = 0;
-        }
-        size_t k = (size_t)(*g.left - 1) < n ? (size_t)(*g.left - 1) : n;
-        const unsigned int *s = g.state + *g.next;
-        for (size_t i = 0; i < k; i++) {
-            unsigned int y = s[i];
-            y ^= y >> 11;
-            y ^= (y << 7) & 0x9d2c5680u;
-            y ^= (y << 15) & 0xefc60000u;
-            out[i] = y ^ (y >> 18);
-        }
-        *g.next += k;
-        *g.left -= (int)k;
-        out += k;
-        n -= k;
-    }
-}
 
-void rate_encode_u8(int T, long n, const unsigned char *x, unsigned int *state, int *left,
-                    unsigned long long *next, float *out) {
-    enum { CHUNK = 4096 }; /* outputs per batch: an even number */
-    unsigned int raw[CHUNK];
-    const mt g = {state, left, next};
-    const size_t total = (size_t)T * n, draws = (total + 1) / 2 * 2;
-    for (size_t done = 0; done < draws; done += CHUNK) {
-        const size_t k = draws - done < CHUNK ? draws - done : CHUNK;
-        mt_fill(g, raw, k);
-        for (size_t p = 0; p < k; p += 2) { /* one int64 draw: hi = raw[p], lo = raw[p + 1] */
-            const unsigned int hi = raw[p], lo = raw[p + 1];
-            const int rare = (hi & lo) == 0xffffffffu; /* (2^64 - 1) mod (2^64 - 1) = 0 */
-            raw[p] = rare ? 0u : lo;
-            raw[p + 1] = rare ? 0x80000000u : hi ^ 0x80000000u;
-        }
-        const size_t end = done + k < total ? done + k : total;
-        for (size_t e = done; e < end;) { /* pieces that do not cross a step boundary */
-            const size_t at = e % n, len = n - at < end - e ? n - at : end - e;
-            const int *r = (const int *)raw + (e - done);
-            const unsigned char *xs = x + at;
-            float *o = out + e;
-            for (size_t i = 0; i < len; i++)
-                o[i] = r[i] < (int)((long long)xs[i] * 16843009LL - 2147483648LL) ? 1.0f : 0.0f;
-            e += len;
-        }
-    }
-}
+def usable() -> bool:
+    """Whether the kernels may run now: built, and no ``TorchDispatchMode`` active (a mode that
+    watches aten ops, such as an op-counting profiler, sees none inside a C call: callers then
+    take their PyTorch paths, whose ops it sees)."""
+    return not watched() and lib() is not None
 
-/* score of key j for the block's queries (q: D vectors), scaled if asked; exact for ternary Q, K */
-static inline vec score(const vec *q, const float *kj, int use_scale, vec sc) {
-    vec s = MUL(q[0], SET1(kj[0]));
-    for (int d = 1; d < D; d++) s = FMA(q[d], SET1(kj[d]), s);
-    return use_scale ? MUL(s, sc) : s;
-}
 
-/* the attention-map neuron: step t's membrane from step t-1's (first: the score itself) */
-static inline vec membrane(int first, vec prev, vec s, vec beta, vec th) {
-    if (first) return s;
-    vec x = FMA(prev, beta, s);
-    return MASK_SUB(x, GT(prev, th), th);
-}
+def ptr(x: torch.Tensor | None) -> ctypes.c_void_p | None:
+    """The data pointer of a tensor for a kernel argument (None: NULL)."""
+    return None if x is None else ctypes.c_void_p(x.data_ptr())
 
-/* out = per step BSN(Q K^T (* scale)) V for batch-heads b0 <= b < b1; work: Nk*L floats */
-void ttsa_forward(int T, int BH, int Nqp, int Nk, const float *qT, const float *k, const float *v,
-                  float beta_, float th_, float scale, int use_scale, float *outT, float *work,
-                  int b0, int b1) {
-    const vec beta = SET1(beta_), th = SET1(th_), sc = SET1(scale);
-    for (int b = b0; b < b1; b++)
-        for (int i = 0; i < Nqp; i += L)
-            for (int t = 0; t < T; t++) {
-                const size_t tb = (size_t)t * BH + b;
-                const float *kb = k + tb * Nk * D, *vb = v + tb * Nk * D;
-                vec q[D], a[D];
-                for (int d = 0; d < D; d++) {
-                    q[d] = LOAD(qT + (tb * D + d) * Nqp + i);
-                    a[d] = ZERO();
-                }
-                for (int j = 0; j < Nk; j++) {
-                    float *mj = work + (size_t)j * L;
-                    vec s = score(q, kb + j * D, use_scale, sc);
-                    vec m = membrane(t == 0, t ? LOAD(mj) : ZERO(), s, beta, th);
-                    STORE(mj, m);
-                    mask spk = GT(m, th);
-                    for (int d = 0; d < D; d++) a[d] = MASK_ADD(a[d], spk, SET1(vb[j * D + d]));
-                }
-                for (int d = 0; d < D; d++) STORE(outT + (tb * D + d) * Nqp + i, a[d]);
-            }
-}
 
-/* gradients of ttsa_forward for batch-heads b0 <= b < b1, vectorised over keys (L per block, Nkp
-   = keys padded with zero keys and values): q, go = dL/dout, gq [T][BH][Nq][D]; kT, vT, gkT, gvT
-   [T][BH][D][Nkp]. Surrogate (alpha/2) / (1 + (pi/2 alpha (m - th))^2); work: (T+1)*Nkp*Nq +
-   Nq*D*L floats. The membrane trace is recomputed as ttsa_forward computes it, bit for bit. */
-void ttsa_backward(int T, int BH, int Nq, int Nkp, const float *q, const float *kT, const float *vT,
-                   const float *go, float beta_, float th_, float scale, int use_scale, float alpha,
-                   float *gq, float *gkT, float *gvT, float *work, int b0, int b1) {
-    const size_t block = (size_t)Nq * L, nb = Nkp / L;
-    float *trace = work, *g = trace + T * nb * block, *gqacc = g + nb * block;
-    const float cf = (float)(M_PI / 2.0 * alpha);
-    const vec beta = SET1(beta_), th = SET1(th_), sc = SET1(scale), c = SET1(cf * cf);
-    const vec half = SET1(alpha / 2.0f), one = SET1(1.0f);
-    for (int b = b0; b < b1; b++) {
-        for (int t = 0; t < T; t++)
-            for (size_t jb = 0; jb < nb; jb++) {
-                const size_t tb = (size_t)t * BH + b;
-                vec kv[D];
-                for (int d = 0; d < D; d++) kv[d] = LOAD(kT + (tb * D + d) * Nkp + jb * L);
-                float *m = trace + (t * nb + jb) * block;
-                for (int i = 0; i < Nq; i++) {
-                    const float *qi = q + (tb * Nq + i) * D;
-                    vec s = MUL(SET1(qi[0]), kv[0]);
-                    for (int d = 1; d < D; d++) s = FMA(SET1(qi[d]), kv[d], s);
-                    if (use_scale) s = MUL(s, sc);
-                    vec prev = t ? LOAD(m - nb * block + i * L) : ZERO();
-                    STORE(m + i * L, membrane(t == 0, prev, s, beta, th));
-                }
-            }
-        for (int t = T - 1; t >= 0; t--) {
-            const size_t tb = (size_t)t * BH + b;
-            memset(gqacc, 0, sizeof(float) * Nq * D * L);
-            for (size_t jb = 0; jb < nb; jb++) {
-                vec kv[D], vv[D], gk[D], gv[D];
-                for (int d = 0; d < D; d++) {
-                    kv[d] = LOAD(kT + (tb * D + d) * Nkp + jb * L);
-                    vv[d] = LOAD(vT + (tb * D + d) * Nkp + jb * L);
-                    gk[d] = gv[d] = ZERO();
-                }
-                const float *m = trace + (t * nb + jb) * block;
-                float *gb = g + jb * block;
-                for (int i = 0; i < Nq; i++) {
-                    const float *goi = go + (tb * Nq + i) * D, *qi = q + (tb * Nq + i) * D;
-                    vec mi = LOAD(m + i * L), gs = MUL(SET1(goi[0]), vv[0]);
-                    for (int d = 1; d < D; d++) gs = FMA(SET1(goi[d]), vv[d], gs);
-                    vec x = SUB(mi, th);
-                    vec gm = MUL(gs, MUL(half, RCP(FMA(MUL(x, x), c, one))));
-                    if (t < T - 1) gm = FMA(LOAD(gb + i * L), beta, gm);
-                    STORE(gb + i * L, gm);
-                    if (use_scale) gm = MUL(gm, sc);
-                    mask spk = GT(mi, th);
-                    float *acc = gqacc + (size_t)i * D * L;
-                    for (int d = 0; d < D; d++) {
-                        gk[d] = FMA(gm, SET1(qi[d]), gk[d]);
-                        gv[d] = MASK_ADD(gv[d], spk, SET1(goi[d]));
-                        STORE(acc + d * L, FMA(gm, kv[d], LOAD(acc + d * L)));
-                    }
-                }
-                for (int d = 0; d < D; d++) {
-                    STORE(gkT + (tb * D + d) * Nkp + jb * L, gk[d]);
-                    STORE(gvT + (tb * D + d) * Nkp + jb * L, gv[d]);
-                }
-            }
-            for (int id = 0; id < Nq * D; id++) gq[tb * Nq * D + id] = HSUM(LOAD(gqacc + (size_t)id * L));
-        }
-    }
-}
-"""
+def split_run(kernel, total: int, args: tuple, work_floats: int = 0, grain: int = 1) -> None:
+    """``kernel(*args, [work,] begin, end)`` over ``[0, total)``, split across torch's thread count in
+    parts of at least ``grain`` (ctypes releases the GIL), each part with its own ``work`` buffer of
+    ``work_floats`` floats when asked for."""
+    global _POOL
+    parts = max(1, min(torch.get_num_threads(), total // max(grain, 1)))
+    bounds = [total * part // parts for part in range(parts + 1)]
+    works = [torch.empty(work_floats) for _ in range(parts)] if work_floats else None
+
+    def one(part: int) -> None:
+        work = (ptr(works[part]),) if works else ()
+        kernel(*args, *work, bounds[part], bounds[part + 1])
+
+    if parts == 1:
+        one(0)
+        return
+    if _POOL is None or _POOL._max_workers < parts:
+        _POOL = ThreadPoolExecutor(max_workers=parts)
+    list(_POOL.map(one, range(parts)))
+
 
 _FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-shared", "-fPIC")
 _LIB: ctypes.CDLL | None = None
@@ -324,7 +141,11 @@ def lib() -> ctypes.CDLL | None:
     i, f, p = ctypes.c_int, ctypes.c_float, ctypes.c_void_p
     loaded.ttsa_forward.argtypes = [i] * 4 + [p] * 3 + [f, f, f, i, p, p, i, i]
     loaded.ttsa_backward.argtypes = [i] * 4 + [p] * 4 + [f, f, f, i, f, p, p, p, p, i, i]
-    loaded.rate_encode_u8.argtypes = [i, ctypes.c_long, p, p, p, p, p]
-    loaded.ttsa_forward.restype = loaded.ttsa_backward.restype = loaded.rate_encode_u8.restype = None
+    loaded.rate_encode_u8.argtypes = [i, ctypes.c_long, p, p, p]
+    n = ctypes.c_long
+    loaded.lif_forward.argtypes = [i, i, n] + [p] * 3 + [f] * 3 + [p, p, n, n]
+    loaded.lif_backward.argtypes = [i, i, n] + [p] * 4 + [f] * 4 + [p, n, n]
+    for kernel in ("ttsa_forward", "ttsa_backward", "rate_encode_u8", "lif_forward", "lif_backward"):
+        getattr(loaded, kernel).restype = None
     _LIB = loaded
     return _LIB

@@ -21,8 +21,8 @@ Conventions shared by both neurons (snnTorch's, with its default ``reset_delay=T
   with ``alpha = 2`` (snnTorch's ``surrogate.atan`` default).
 * Two paths, same spikes and membranes bit for bit, gradients equal to float rounding: the
   fused kernels of ``spikeprof.nets.lif_kernels`` (one autograd Function per call, all its T
-  steps) and the per-step reference path (a few graph nodes per step; the default, see
-  ``lif_kernels._FUSED`` for the measurements). A neuron's ``fused`` (None: follow
+  steps; the default, see ``lif_kernels._FUSED`` for the measurements) and the per-step
+  reference path (a few graph nodes per step). A neuron's ``fused`` (None: follow
   ``lif_kernels.set_fused`` / ``fused_kernels``) picks one.
 
 Every spiking-neuron class here sets ``spike_kind`` (``"binary"`` or ``"ternary"``) so the
@@ -167,7 +167,8 @@ class LeakyNeuron(nn.Module):
             self.mem = mem
             self._last_spk = self._spikes_of(mem)
         steps = self.steps_per_call
-        if self.fused if self.fused is not None else lif_kernels.fused_enabled():
+        fused = self.fused if self.fused is not None else lif_kernels.fused_enabled()
+        if fused and input_.dim():  # a 0-d current (one neuron, one step) takes the per-step path
             return self._fused_steps(input_, steps)
         return self._step(input_) if steps == 1 else run_steps(self._step, input_, steps)
 

@@ -18,41 +18,12 @@ which backward recomputes one batch-head at a time.
 
 from __future__ import annotations
 
-import ctypes
-from concurrent.futures import ThreadPoolExecutor
-
 import torch
 import torch.nn.modules.module as _module_state
 from torch.autograd.function import once_differentiable
 
 from spikeprof.nets import lif_kernels, native
-
-_stack_len = torch._C._len_torch_dispatch_stack
-_POOL: ThreadPoolExecutor | None = None
-
-
-def _ptr(x: torch.Tensor) -> ctypes.c_void_p:
-    return ctypes.c_void_p(x.data_ptr())
-
-
-def _run(kernel, batch_heads: int, work_floats: int, args_before, args_after) -> None:
-    """``kernel(*args_before, work, b0, b1, *args_after)`` over batch-heads, split across torch's
-    thread count (ctypes releases the GIL), each part with its own work buffer."""
-    global _POOL
-    parts = max(1, min(torch.get_num_threads(), batch_heads))
-    bounds = [batch_heads * p // parts for p in range(parts + 1)]
-    works = [torch.empty(work_floats) for _ in range(parts)]
-
-    def one(p: int) -> None:
-        kernel(*args_before, _ptr(works[p]), bounds[p], bounds[p + 1], *args_after)
-
-    if parts == 1:
-        one(0)
-        return
-    if _POOL is None or _POOL._max_workers < parts:
-        _POOL = ThreadPoolExecutor(max_workers=parts)
-    list(_POOL.map(one, range(parts)))
-
+from spikeprof.nets.native import ptr
 
 LANES = 16
 """Queries (forward) or keys (backward) per block of the kernels: padded with zeros to a multiple."""
@@ -86,9 +57,9 @@ class TTSAMap(torch.autograd.Function):
         qT = _padded(q.transpose(-1, -2), nqp)  # [T, BH, d, Nqp]: zero queries, dropped below
         outT = torch.empty_like(qT)
         use_scale = scale is not None
-        _run(native.lib().ttsa_forward, heads, nk * LANES,
-             (steps, heads, nqp, nk, _ptr(qT), _ptr(k), _ptr(v), beta, threshold,
-              scale if use_scale else 1.0, int(use_scale), _ptr(outT)), ())
+        args = (steps, heads, nqp, nk, ptr(qT), ptr(k), ptr(v), beta, threshold, scale if use_scale else 1.0,
+                int(use_scale), ptr(outT))
+        native.split_run(native.lib().ttsa_forward, heads, args, work_floats=nk * LANES)
         ctx.save_for_backward(q, k, v)
         ctx.params = (beta, threshold, scale, alpha)
         return outT[..., :nq].transpose(-1, -2)
@@ -105,16 +76,17 @@ class TTSAMap(torch.autograd.Function):
         kT, vT = _padded(k.transpose(-1, -2), nkp), _padded(v.transpose(-1, -2), nkp)  # zero keys
         gq, gkT, gvT = torch.empty_like(q), torch.empty_like(kT), torch.empty_like(vT)
         use_scale = scale is not None
-        _run(native.lib().ttsa_backward, heads, (steps + 1) * nkp * nq + nq * d * LANES,
-             (steps, heads, nq, nkp, _ptr(q), _ptr(kT), _ptr(vT), _ptr(go), beta, threshold,
-              scale if use_scale else 1.0, int(use_scale), alpha, _ptr(gq), _ptr(gkT), _ptr(gvT)), ())
+        args = (steps, heads, nq, nkp, ptr(q), ptr(kT), ptr(vT), ptr(go), beta, threshold,
+                scale if use_scale else 1.0, int(use_scale), alpha, ptr(gq), ptr(gkT), ptr(gvT))
+        work = (steps + 1) * nkp * nq + nq * d * LANES
+        native.split_run(native.lib().ttsa_backward, heads, args, work_floats=work)
         return gq, gkT[..., :nk].transpose(-1, -2), gvT[..., :nk].transpose(-1, -2), None, None, None, None
 
 
 def unobserved(module: torch.nn.Module) -> bool:
     """True when no dispatch mode is active and ``module``'s calls are not hooked or wrapped."""
     return (
-        _stack_len() == 0
+        not native.watched()
         and not module._forward_hooks
         and not module._forward_pre_hooks
         and not _module_state._global_forward_hooks
@@ -131,7 +103,7 @@ def attention_map_product(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, ste
     fused = neuron.fused if neuron.fused is not None else lif_kernels.fused_enabled()
     if not fused or not all(x.dtype == torch.float32 and x.device.type == "cpu" for x in (q, k, v)):
         return None
-    if not unobserved(neuron) or native.lib() is None:
+    if not unobserved(neuron) or not native.usable():
         return None
     n, heads, nq, d = q.shape
     if d != HEAD_DIM:

@@ -7,7 +7,7 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from spikeprof.nets import build
+from spikeprof.nets import build, native
 from spikeprof.nets.encoding import seed_encoders
 from spikeprof.nets.lif_kernels import fused_enabled, fused_kernels, set_fused
 from spikeprof.nets.neurons import BinaryLeaky, TernaryLeaky, reset_neurons
@@ -53,8 +53,18 @@ def _run(neuron, current, grad_spk, grad_mem, calls: int = 2):
     return spikes, mems, leaf.grad, (neuron.mem.detach(), neuron._last_spk.detach())
 
 
+@pytest.fixture(params=["C", "torch"])
+def kernels(request, monkeypatch):
+    """The fused path on the C kernels (skipped without a compiler) and on PyTorch ops."""
+    if request.param == "torch":
+        monkeypatch.setattr(native, "_LIB", None)
+    elif native.lib() is None:
+        pytest.skip("no C compiler")
+    return request.param
+
+
 @pytest.mark.parametrize(("steps", "beta", "shape"), list(_cases()))
-def test_fused_equals_reference_spikes_membranes_and_gradients(steps, beta, shape):
+def test_fused_equals_reference_spikes_membranes_and_gradients(steps, beta, shape, kernels):
     gen = torch.Generator().manual_seed(steps * 100 + len(shape))
     batch = 3
     current = torch.randn(steps * batch, *shape, generator=gen) * 2
@@ -75,7 +85,7 @@ def test_fused_equals_reference_spikes_membranes_and_gradients(steps, beta, shap
         assert sum(s.abs().sum() for s in expected[0]) > 0  # something fired
 
 
-def test_in_place_fused_multi_step_equals_the_reference_without_autograd():
+def test_in_place_fused_multi_step_equals_the_reference_without_autograd(kernels):
     current = torch.randn(5 * 4, 6, generator=torch.Generator().manual_seed(1)) * 2
     with torch.no_grad():
         ref_spk, ref_mem = BinaryLeaky(inplace=True, steps_per_call=5, fused=False)(current.clone())
@@ -86,7 +96,7 @@ def test_in_place_fused_multi_step_equals_the_reference_without_autograd():
 
 
 @pytest.mark.parametrize("make", [BinaryLeaky, TernaryLeaky])
-def test_explicit_membrane_and_a_following_per_step_call_continue_identically(make):
+def test_explicit_membrane_and_a_following_per_step_call_continue_identically(make, kernels):
     gen = torch.Generator().manual_seed(2)
     current, start = torch.randn(3 * 2, 4, generator=gen) * 2, torch.randn(2, 4, generator=gen) * 2
     ref, fused = make(steps_per_call=3, fused=False), make(steps_per_call=3, fused=True)
@@ -98,13 +108,17 @@ def test_explicit_membrane_and_a_following_per_step_call_continue_identically(ma
 
 
 def test_switch_and_context_manager():
-    assert fused_enabled() is False
-    with fused_kernels(True):
-        assert fused_enabled()
-        neuron = BinaryLeaky(steps_per_call=2)
-        neuron(torch.ones(4))
-        assert neuron.mem.grad_fn is None  # no grad needed: the Function ran without a graph
-    assert set_fused(False) is False and fused_enabled() is False
+    assert fused_enabled() is True  # the default
+    with fused_kernels(False):
+        assert not fused_enabled()
+        with fused_kernels(True):
+            assert fused_enabled()
+            neuron = BinaryLeaky(steps_per_call=2)
+            neuron(torch.ones(4))
+            assert neuron.mem.grad_fn is None  # no grad needed: the Function ran without a graph
+        assert not fused_enabled()
+    assert set_fused(False) is True and fused_enabled() is False
+    assert set_fused(True) is False and fused_enabled() is True
 
 
 def _space():
