@@ -38,6 +38,7 @@ from spikeprof.rl import run_folder, snapshot
 from spikeprof.rl.config import DQNConfig
 from spikeprof.rl.device import resolve_device
 from spikeprof.rl.loop_state import Counters, Learner, LoopState
+from spikeprof.rl.memory import keep_freed_memory
 from spikeprof.rl.run_folder import RunSpec
 from spikeprof.rl.training_console import Interrupted, ProgressBar, StopFlag
 from spikeprof.rl.vector_env import final_observations, make_vector_env, reset_seeds
@@ -301,3 +302,4 @@ def _setup_process(cfg: DQNConfig, torch_threads: int | None) -> None:
         workers = cfg.num_envs if cfg.async_envs else 0
         torch_threads = max(1, (os.cpu_count() or 1) - workers)
     torch.set_num_threads(torch_threads)
+    keep_freed_memory()  # the updates' big tensors reuse freed memory instead of fresh pages
