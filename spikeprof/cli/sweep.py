@@ -94,6 +94,8 @@ def aggregate(
 def _interval(row: dict | None, scale: float = 1.0, digits: int = 2) -> str:
     if row is None:
         return "-"
+    if row["mean_ci_low"] is None:
+        return f"{row['mean'] * scale:.{digits}f} (1 seed)"
     return (f"{row['mean'] * scale:.{digits}f} [{row['mean_ci_low'] * scale:.{digits}f}, "
             f"{row['mean_ci_high'] * scale:.{digits}f}]")
 
@@ -123,10 +125,14 @@ def _print_tables(tables: Any) -> None:
         console = Console(width=160)
     console.print(table)
     for row in (r for r in tables.compare if r["metric"] in PRINTED_COMPARISONS):
+        if row["excludes_zero"] is None:
+            typer.echo(f"{row['b']} - {row['a']} {row['metric']} (seed {row['seeds']}): "
+                       f"{row['difference']:.4g}, one seed: no interval")
+            continue
         verdict = "excludes 0" if row["excludes_zero"] else "includes 0"
         typer.echo(f"{row['b']} - {row['a']} {row['metric']} (seeds {row['seeds']}): {row['difference']:.4g} "
                    f"[{row['ci_low']:.4g}, {row['ci_high']:.4g}], {verdict}")
-    if any(row["n"] <= 3 for row in tables.compare):
+    if any(1 < row["n"] <= 3 for row in tables.compare):
         typer.echo("note: with 3 seeds or fewer a 95 % bootstrap interval is the range of the seeds' values")
     if tables.pair and not tables.compare:
         typer.echo(f"{tables.pair[1]} - {tables.pair[0]}: no seed finished for both")

@@ -9,13 +9,13 @@ the same bytes):
   energy from ``profile/summary.csv``; ``status`` is done, failed (with ``error``), unfinished or
   pending (never started);
 - ``aggregate.csv``: per variant and metric, over the seeds of its finished trials: n, mean and
-  IQM each with its 95 % stratified bootstrap interval (:mod:`spikeprof.sweep.stats`), std
-  (ddof 1), min, max;
+  IQM each with its 95 % stratified bootstrap interval (:mod:`spikeprof.sweep.stats`; empty for
+  one seed), std (ddof 1), min, max;
 - ``aggregate_layers.csv``: per variant and spiking layer, the layer's spike density (0..1) the
   same way;
 - ``compare.csv``: variant B minus variant A (default TTSA minus SSA) per metric over the seeds
   both finished: mean difference, its bootstrap interval of the per-seed differences, and
-  whether it excludes 0;
+  whether it excludes 0 (one seed: no interval, empty cells);
 - the figures of :mod:`spikeprof.sweep.plots`.
 """
 
@@ -156,10 +156,13 @@ def _summary(pairs: list[tuple[int, float]], scenario: str) -> dict[str, Any]:
     values = np.array([v for _, v in pairs], dtype=np.float64)
     strata = [scenario] * len(values)
     mean, iq = stats.estimate(values, "mean", strata=strata), stats.estimate(values, "iqm", strata=strata)
+    spread = len(values) > 1  # one seed has no interval (empty cells), not a zero-width one
     return {"n": len(values), "seeds": " ".join(str(s) for s, _ in pairs),
-            "mean": mean.value, "mean_ci_low": mean.low, "mean_ci_high": mean.high,
-            "iqm": iq.value, "iqm_ci_low": iq.low, "iqm_ci_high": iq.high,
-            "std": float(values.std(ddof=1)) if len(values) > 1 else None,
+            "mean": mean.value, "mean_ci_low": mean.low if spread else None,
+            "mean_ci_high": mean.high if spread else None,
+            "iqm": iq.value, "iqm_ci_low": iq.low if spread else None,
+            "iqm_ci_high": iq.high if spread else None,
+            "std": float(values.std(ddof=1)) if spread else None,
             "min": float(values.min()), "max": float(values.max())}
 
 
@@ -193,7 +196,8 @@ def _compare_rows(tables: SweepTables) -> list[dict[str, Any]]:
         result.append({"a": a, "b": b, "metric": metric, "n": diff.n, "seeds": " ".join(map(str, seeds)),
                        "mean_a": float(np.mean([by_a[s] for s in seeds])),
                        "mean_b": float(np.mean([by_b[s] for s in seeds])), "difference": diff.value,
-                       "ci_low": diff.low, "ci_high": diff.high, "excludes_zero": diff.excludes_zero})
+                       **({"ci_low": diff.low, "ci_high": diff.high, "excludes_zero": diff.excludes_zero}
+                          if diff.n > 1 else {"ci_low": None, "ci_high": None, "excludes_zero": None})})
     return result
 
 

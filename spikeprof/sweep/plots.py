@@ -29,6 +29,13 @@ def _estimate(tables: SweepTables, variant: str, metric: str) -> dict[str, Any] 
     return next((r for r in tables.aggregate if r["variant"] == variant and r["metric"] == metric), None)
 
 
+def _arms(row: dict[str, Any], low: str, high: str, scale: float = 1.0) -> list[list[float]]:
+    """Errorbar arms (below, above) of ``row["mean"]``; none when the row has no interval (one seed)."""
+    if row[low] is None:
+        return [[0.0], [0.0]]
+    return [[(row["mean"] - row[low]) * scale], [(row[high] - row["mean"]) * scale]]
+
+
 def _jitter(i: int, n: int) -> float:
     """A fixed horizontal offset of the i-th of n seed dots (no randomness: same bytes each time)."""
     return 0.0 if n < 2 else -0.15 + 0.3 * i / (n - 1)
@@ -63,8 +70,7 @@ def plot_return_crash(target: Target, tables: SweepTables) -> None:
                        s=14, color=colour, alpha=0.6, zorder=2)
             est = _estimate(tables, variant, metric)
             if est is not None:
-                ax.errorbar([x + 0.32], [est["mean"]],
-                            yerr=[[est["mean"] - est["mean_ci_low"]], [est["mean_ci_high"] - est["mean"]]],
+                ax.errorbar([x + 0.32], [est["mean"]], yerr=_arms(est, "mean_ci_low", "mean_ci_high"),
                             fmt="s", color=colour, capsize=4, markersize=5, zorder=3)
         ax.set_xticks(range(len(variants)), [f"{v}\n(n={len(tables.done(v))})" for v in variants])
         ax.set_xlim(-0.6, len(variants) - 0.4)
@@ -89,8 +95,8 @@ def plot_density_per_layer(target: Target, tables: SweepTables) -> None:
         rows = [r for r in tables.layers if r["variant"] == variant]
         ys = range(len(rows))
         means = [100 * r["mean"] for r in rows]
-        err = [[100 * (r["mean"] - r["ci_low"]) for r in rows],
-               [100 * (r["ci_high"] - r["mean"]) for r in rows]]
+        arms = [_arms(r, "ci_low", "ci_high", 100) for r in rows]
+        err = [[a[0][0] for a in arms], [a[1][0] for a in arms]]
         ax.barh(list(ys), means, xerr=err, color=_colour(tables, variant), alpha=0.75, capsize=3)
         ax.set_yticks(list(ys), [r["layer"] for r in rows], fontsize=7)
         ax.invert_yaxis()
@@ -118,8 +124,8 @@ def plot_energy_vs_return(target: Target, tables: SweepTables) -> None:
                    color=colour, alpha=0.6, label=f"{variant} (n={len(done)})")
         energy, ret = _estimate(tables, variant, ENERGY_METRIC), _estimate(tables, variant, "return_mean")
         x, y = energy["mean"] / 1e6, ret["mean"]
-        ax.errorbar([x], [y], xerr=[[x - energy["mean_ci_low"] / 1e6], [energy["mean_ci_high"] / 1e6 - x]],
-                    yerr=[[y - ret["mean_ci_low"]], [ret["mean_ci_high"] - y]], fmt="+", color=colour,
+        ax.errorbar([x], [y], xerr=_arms(energy, "mean_ci_low", "mean_ci_high", 1e-6),
+                    yerr=_arms(ret, "mean_ci_low", "mean_ci_high"), fmt="+", color=colour,
                     capsize=4, markersize=10, elinewidth=1.2)
     energies = [r[ENERGY_METRIC] for r in tables.done() if r.get(ENERGY_METRIC) is not None]
     log_axis = max(energies) > 3 * min(energies) > 0

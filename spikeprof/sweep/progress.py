@@ -32,6 +32,7 @@ class SweepView:
         self.console = console or Console()
         self.state = {t.name: "pending" for t in todo}
         self.started_at: dict[str, float] = {}
+        self.took: dict[str, float] = {}
         self._first_step = {t.name: self._step(t) for t in todo}
         self._t0 = time.monotonic()
         self._lock = threading.Lock()
@@ -70,7 +71,7 @@ class SweepView:
     def completed(self, name: str) -> None:
         with self._lock:
             self.state[name] = "done"
-            took = time.monotonic() - self.started_at.get(name, self._t0)
+            self.took[name] = took = time.monotonic() - self.started_at.get(name, self._t0)
         self.log(f"finished {name} in {_clock(took)}")
 
     def counts(self) -> dict[str, int]:
@@ -95,30 +96,36 @@ class SweepView:
         return trial_folder(self.out, next(t for t in self.todo if t.name == name))
 
     def _step(self, trial: Trial) -> int:
-        rows = read_csv(trial_folder(self.out, trial) / "train.csv")
-        return int(rows[-1]["step"]) if rows else 0
+        """The last step its logs reached (train.csv: finished episodes; eval.csv: evaluations)."""
+        folder = trial_folder(self.out, trial)
+        rows = [read_csv(folder / name) for name in ("train.csv", "eval.csv")]
+        return max((int(r[-1]["step"]) for r in rows if r), default=0)
 
     def _render(self) -> Any:
+        from rich.console import Group
         from rich.table import Table
+        from rich.text import Text
 
         c = self.counts()
         eta = self.eta_s()
         title = (f"sweep {self.out.name}: {c['done']} done, {c['running'] + c['retrying']} running, "
                  f"{c['failed']} failed, {c['pending']} pending of {len(self.spec.trials)}"
                  f"  ETA {_clock(eta) if eta is not None else '-'} (training)")
-        table = Table(title=title, title_justify="left")
+        table = Table()
         for column in ("trial", "status", "phase", "step", "attempts", "time"):
             table.add_column(column, justify="right" if column in ("step", "attempts", "time") else "left")
         total = self.spec.dqn.total_timesteps
         now = time.monotonic()
         with self._lock:
-            rows = [(t.name, self.state[t.name], self.started_at.get(t.name)) for t in self.todo]
-        for (name, state, since), trial in zip(rows, self.todo, strict=True):
-            status = read_status(trial_folder(self.out, trial)) if state in ("running", "retrying") else {}
-            took = _clock(now - since) if since and state != "done" else ""
-            table.add_row(name, state, str(status.get("phase") or ""), f"{self._step(trial)}/{total}",
-                          str(status.get("attempts", "")), took)
-        return table
+            rows = [(t.name, self.state[t.name], self.started_at.get(t.name), self.took.get(t.name))
+                    for t in self.todo]
+        for (name, state, since, took), trial in zip(rows, self.todo, strict=True):
+            status = read_status(trial_folder(self.out, trial)) if state != "pending" else {}
+            phase = status.get("phase") if state in ("running", "retrying") else ""
+            clock = _clock(took) if took is not None else _clock(now - since) if since else ""
+            table.add_row(name, state, phase or "", f"{self._step(trial)}/{total}",
+                          str(status.get("attempts", "")), clock)
+        return Group(Text(title), table)
 
 
 def _clock(seconds: float) -> str:
