@@ -19,4 +19,10 @@ profile models/ann-highway.pt models/ssa-highway.pt models/ttsa-highway.pt model
   > reports/highway/profile-output.txt
 profile models/ann-roundabout.pt models/ssa-roundabout.pt models/ttsa-roundabout.pt --env roundabout \
   --episodes 20 --seed 0 --out reports/roundabout --format md > reports/roundabout/profile-output.txt
+# Every estimator side by side on the highway nets (what each says about ANN vs SSA vs TTSA).
+mkdir -p reports/highway-estimators
+profile models/ann-highway.pt models/ssa-highway.pt models/ttsa-highway.pt --env highway --episodes 20 \
+  --seed 0 --out reports/highway-estimators --format md --energy-model paper,compute,simple,memory:dense \
+  --energy-model memory:event,lemaire,lemaire-exact,hardware:loihi,hardware:truenorth,hardware:spinnaker2 \
+  > reports/highway-estimators/profile-output.txt
 spikeprof check models/*.pt --baseline reports/baseline.json --write-baseline --episodes 3 --seed 0
