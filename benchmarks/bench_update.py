@@ -15,6 +15,12 @@ interleaved so that drift hits both alike:
 * ``fused``: the default: fused multi-step neuron kernels, TTSA's attention map in one C kernel,
   SSA's cheaper product order, the C rate encoder.
 
+``--authors DIR``: also time the authors' published code (``DIR`` = ``Highway_Env/code/models`` of a
+checkout of github.com/Aref7792/Spiking_MM_DQN; needs ``pip install einops``; nothing of it is
+copied here) for ann / ssa / ttsa at the paper preset, the same batch, their own ``compute_loss``
+(which also builds the target network's graph), ``zero_grad``, ``backward`` and Adam step, and
+their ``act`` (batch 1), in the same process as ours.
+
 The process keeps freed memory for reuse (``spikeprof.rl.memory.keep_freed_memory``, as a training
 run does) unless ``--default-malloc``. The targets of issue 12 are checked on the paper preset at
 batch 32 and printed at the end. The machine is shared: compare within one run.
@@ -41,6 +47,7 @@ PARSER.add_argument("--paths", default="reference,fused", help="code paths to ti
 PARSER.add_argument("--threads", type=int, default=1, help="torch threads (a training run's learner: 1)")
 PARSER.add_argument("--default-malloc", action="store_true", help="leave glibc's malloc settings alone")
 PARSER.add_argument("--thp", action="store_true", help="THP_MEM_ALLOC_ENABLE=1 (huge pages for big tensors)")
+PARSER.add_argument("--authors", default=None, help="the authors' models folder (see the docstring)")
 ARGS = PARSER.parse_args()
 if ARGS.thp:
     os.environ["THP_MEM_ALLOC_ENABLE"] = "1"  # read once, at torch's first allocation
@@ -135,6 +142,51 @@ def time_variant(spec: str, preset: str, batch: int, repeats: int, paths: list[s
     return {path: (statistics.median(u), statistics.median(a)) for path, (u, a) in times.items()}
 
 
+AUTHORS_MODULES = {"ann": "non_spiking", "ssa": "SSA", "ttsa": "TTSA"}
+
+
+def time_authors(folder: str, variant: str, batch: int, repeats: int) -> tuple[float, float]:
+    """(median s of one update, median ms of one action) of the authors' ``Network`` for ``variant``."""
+    import importlib.util
+    from types import SimpleNamespace
+
+    name = AUTHORS_MODULES[variant]
+    spec = importlib.util.spec_from_file_location(f"authors_{name}", os.path.join(folder, f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    env = SimpleNamespace(action_space=SimpleNamespace(n=NUM_ACTIONS),
+                          observation_space=SimpleNamespace(shape=SHAPES["paper"][0]))
+    kw = {"num_steps": 5} if variant != "ann" else {}
+    torch.manual_seed(0)
+    online, target = (module.Network(env, env, device=torch.device("cpu"), depths1=(8, 16, 16),
+                                     depths2=(8, 16, 16), final_layer=512, scenario="bench", mode=variant,
+                                     seed=0, **kw) for _ in range(2))
+    target.load_state_dict(online.state_dict())
+    optimiser = torch.optim.Adam(online.parameters(), lr=1e-4)
+    rng = np.random.default_rng(0)
+
+    def observation():
+        return tuple(rng.integers(0, 256, shape).astype(np.float32) for shape in SHAPES["paper"])
+
+    transitions = [(observation(), int(rng.integers(NUM_ACTIONS)), float(rng.random()), False, observation())
+                   for _ in range(batch)]
+    one = observation()
+    updates, acts = [], []
+    for repeat in range(repeats + 1):
+        start = time.perf_counter()
+        loss = online.compute_loss(transitions, target)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        middle = time.perf_counter()
+        for _ in range(3):
+            online.act(one, 0.0)
+        if repeat:
+            updates.append(middle - start)
+            acts.append((time.perf_counter() - middle) / 3 * 1e3)
+    return statistics.median(updates), statistics.median(acts)
+
+
 def main() -> int:
     torch.set_num_threads(ARGS.threads)
     malloc = "default" if ARGS.default_malloc else f"keep freed memory: {keep_freed_memory()}"
@@ -169,6 +221,11 @@ def main() -> int:
                     f" {got[path][0] / ann[path][0]:12.2f}x" if ann else f" {'-':>13}" for path in paths
                 )
                 row += "".join(f" {got[path][1]:10.2f}" for path in paths)
+                if ARGS.authors and preset == "paper" and spec in AUTHORS_MODULES:
+                    theirs = time_authors(ARGS.authors, spec, batch, ARGS.repeats)
+                    ours = got.get("fused", got[paths[-1]])
+                    row += (f" | authors {theirs[0]:.3f} s ({theirs[0] / ours[0]:.1f}x ours), "
+                            f"act {theirs[1]:.2f} ms ({theirs[1] / ours[1]:.1f}x ours)")
                 print(f"{preset:<6} {batch:>5} {spec:<14}{row}", flush=True)
                 if preset == "paper" and batch == 32 and "fused" in got and spec in TARGETS:
                     seconds, act_ms = got["fused"]
