@@ -49,11 +49,11 @@ def sweep(
     compare: str | None = typer.Option(None, "--compare", help=_COMPARE_HELP),
     **hyper: Any,
 ) -> None:
-    """Train, evaluate and profile every variant x seed on Ray Tune; write sweep.csv, aggregate.csv,
-    compare.csv and plots to --out.
+    """Train, evaluate and profile every variant x seed on Ray Tune; tables and plots in --out.
 
-    Every DQN hyperparameter has its option (default: the preset's value). Rerun the same command
-    to continue: finished trials are skipped, unfinished ones resume from their last checkpoint.
+    Every DQN hyperparameter has its option (default: the preset's value).
+
+    Rerun the same command to continue: finished trials are skipped, unfinished ones resume.
     """
     with user_errors():
         from spikeprof.sweep.grid import make_spec

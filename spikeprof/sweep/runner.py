@@ -15,6 +15,8 @@ machine (no dashboard, worker output not forwarded: each trial logs to its folde
 ``address`` (``HOST:PORT`` of a head started with ``ray start --head``, ``auto``, or
 ``ray://HOST:10001``); ``spikeprof`` must be installed on every node and ``--out`` must be a
 folder every node sees at the same path (a shared file system), since the trials write there.
+Ray 2.60 clusters use token authentication: to join one by address, the driver needs
+``RAY_AUTH_MODE=token`` and the head's token (``~/.ray/auth_token`` or ``RAY_AUTH_TOKEN``).
 
 Ctrl-C: Tune stops the running trials (their training keeps its last checkpoint) and the driver
 writes the tables of what finished; a second Ctrl-C stops at once.
@@ -90,7 +92,10 @@ def connect(address: str | None, cpus: int | None) -> None:
     try:
         ray.init(address=address, **common)
     except Exception as exc:  # noqa: BLE001 - Ray raises ConnectionError, RuntimeError, ValueError, ...
-        raise SpikeprofError(f"cannot join the Ray cluster at {address}: {describe(exc)}") from None
+        hint = ("; a cluster started by `ray start` uses token authentication: export RAY_AUTH_MODE=token "
+                "(and the head's token in ~/.ray/auth_token or RAY_AUTH_TOKEN)"
+                if address != "auto" and "RAY_AUTH_MODE" not in os.environ else "")
+        raise SpikeprofError(f"cannot join the Ray cluster at {address}: {describe(exc)}{hint}") from None
 
 
 def _check_reachable(address: str, timeout_s: float = 3.0) -> None:
