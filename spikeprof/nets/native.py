@@ -99,14 +99,15 @@ _TRIED = False
 
 
 def _cpu_tag() -> str:
+    """What ``-march=native`` depends on: the CPU's feature flags (Linux), else its name."""
     try:
         with open("/proc/cpuinfo") as handle:
             for line in handle:
-                if line.startswith(("flags", "Features", "model name")):
+                if line.startswith(("flags", "Features")):  # x86, ARM
                     return line
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    return f"{platform.machine()} {platform.processor()}"
 
 
 def _build(cc: str, target: Path) -> None:
