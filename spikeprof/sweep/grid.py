@@ -4,7 +4,8 @@ A sweep folder (``--out``) holds:
 
 - ``sweep.json``: the sweep's configuration (:meth:`SweepSpec.to_json`): variants, seeds, scenario,
   preset, evaluation episodes and every DQN hyperparameter. A rerun must give the same
-  configuration; a different one is refused before anything is written (:func:`check_folder`);
+  configuration, except that it may add seeds or variants; anything else is refused before
+  anything is written (:func:`check_folder`);
 - ``trials/<variant>-s<seed>/``: one folder per trial, the unit of work (:mod:`spikeprof.sweep.trial`);
 - the tables and figures of :mod:`spikeprof.sweep.aggregate` (``sweep.csv``, ``aggregate.csv``, ...);
 - ``.tune/``: Ray Tune's own files of the last run (error files of failed attempts); nothing reads
@@ -28,6 +29,8 @@ SWEEP_JSON = "sweep.json"
 TRIALS = "trials"
 #: The sweep settings a rerun must repeat exactly (the keys of ``sweep.json`` that define the trials).
 IDENTITY = ("variants", "seeds", "scenario", "preset", "episodes", "episode_seed", "dqn")
+#: The keys that may grow between runs (more seeds, more variants).
+GRID = ("variants", "seeds")
 
 
 @dataclass(frozen=True)
@@ -155,7 +158,10 @@ def read_spec(out: Path) -> SweepSpec:
 def check_folder(out: Path, spec: SweepSpec) -> bool:
     """Refuse an ``out`` that holds another sweep, or other files; True when it holds this sweep.
 
-    Reads only: nothing is written (the command writes ``sweep.json`` once every check passed).
+    This sweep: the same trial settings (scenario, preset, episodes, DQN hyperparameters) and a
+    grid that keeps every variant and seed it had (a rerun may add seeds or variants: the
+    finished trials stay valid). Reads only: nothing is written (the command writes
+    ``sweep.json`` once every check passed).
     """
     if out.exists() and not out.is_dir():
         raise SpikeprofError(f"--out is a file, not a folder: {out}")
@@ -169,7 +175,12 @@ def check_folder(out: Path, spec: SweepSpec) -> bool:
     stored = read_spec(out).to_json()
     wanted = spec.to_json()
     for key in IDENTITY:
-        if stored[key] != wanted[key]:
+        if key in GRID:
+            dropped = [v for v in stored[key] if v not in wanted[key]]
+            if dropped:
+                raise SpikeprofError(f"--out {out} holds a sweep with {key} {json.dumps(stored[key])}; "
+                                     f"a rerun may add {key}, not drop {', '.join(map(str, dropped))}")
+        elif stored[key] != wanted[key]:
             return _refuse_other(out, key, stored[key], wanted[key])
     return True
 

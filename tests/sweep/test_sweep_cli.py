@@ -184,8 +184,8 @@ def test_an_out_holding_another_sweep_is_refused_and_left_untouched(sweep):
     out, _ = sweep
     before = snapshot(out)
     args = [*ARGS]
-    args[args.index("--seeds") + 1] = "0-2"
-    assert "holds a different sweep (seeds [0, 1], not [0, 1, 2])" in _one_line_error(
+    args[args.index("--seeds") + 1] = "1-2"
+    assert "holds a sweep with seeds [0, 1]; a rerun may add seeds, not drop 0" in _one_line_error(
         invoke(*args, "--out", str(out)))
     args = [*ARGS]
     args[args.index("--steps") + 1] = "240"

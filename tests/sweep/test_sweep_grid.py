@@ -39,12 +39,20 @@ def test_a_folder_of_another_sweep_is_refused_and_left_alone(tmp_path):
     before = (tmp_path / "s" / "sweep.json").read_bytes()
     assert grid.check_folder(tmp_path / "s", spec) is True
     assert grid.read_spec(tmp_path / "s") == spec
-    for other, said in [(grid.make_spec("ann", "0-2", "highway", "cpu", 3, total_timesteps=100), "seeds"),
+    for other, said in [(grid.make_spec("ann", "1", "highway", "cpu", 3, total_timesteps=100),
+                         "may add seeds, not drop 0"),
+                        (grid.make_spec("ssa", "0-1", "highway", "cpu", 3, total_timesteps=100),
+                         "may add variants, not drop ann"),
+                        (grid.make_spec("ann", "0-1", "highway", "cpu", 4, total_timesteps=100),
+                         "(episodes 3, not 4)"),
                         (grid.make_spec("ann", "0-1", "highway", "cpu", 3, total_timesteps=200),
                          "dqn total_timesteps 100, not 200")]:
         with pytest.raises(SpikeprofError, match=said):
             grid.check_folder(tmp_path / "s", other)
     assert (tmp_path / "s" / "sweep.json").read_bytes() == before
+    # More seeds and another variant: the same sweep, grown (its finished trials stay valid).
+    assert grid.check_folder(tmp_path / "s", grid.make_spec("ann,ssa", "0-4", "highway", "cpu", 3,
+                                                            total_timesteps=100)) is True
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("x")
     with pytest.raises(SpikeprofError, match="holds no sweep.json"):
