@@ -6,8 +6,9 @@ action = a batch-1 forward of the eval-mode net under ``no_grad`` (what ``act`` 
 rollouts run). Reported: medians over ``--repeats`` timed calls after one warm-up, in seconds
 (actions in ms), and the ratio to the ANN's update at the same preset and batch.
 
-Each variant is timed on two paths (``--paths``), on the same model and inputs, their repeats
-interleaved so that drift hits both alike:
+Each variant is timed on two paths (``--paths``), on the same model and inputs, each path in a
+process of its own (so that one path's heap and caches do not slow the other), the processes
+alternated over ``--rounds`` rounds so that drift hits both alike; medians over all repeats:
 
 * ``reference``: the pure-PyTorch per-step path (``fused_kernels(False)``, the C kernels of
   ``spikeprof.nets.native`` switched off): what the code did before the speed work, bit for bit
@@ -32,8 +33,10 @@ batch 32 and printed at the end. The machine is shared: compare within one run.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
 import sys
 import time
 from contextlib import contextmanager
@@ -42,7 +45,10 @@ PARSER = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 PARSER.add_argument("--presets", default="cpu,paper")
 PARSER.add_argument("--batches", default="32,64")
 PARSER.add_argument("--variants", default="ann,ssa,ssa:kv_first,ttsa,dqn-4frame,dqn-1frame")
-PARSER.add_argument("--repeats", type=int, default=5)
+PARSER.add_argument("--repeats", type=int, default=5, help="timed updates per process")
+PARSER.add_argument("--rounds", type=int, default=2, help="processes per path, alternated")
+PARSER.add_argument("--worker", nargs=4, metavar=("PRESET", "BATCH", "VARIANT", "PATH"),
+                    help=argparse.SUPPRESS)  # one path's timings, as JSON (internal)
 PARSER.add_argument("--paths", default="reference,fused", help="code paths to time: reference, fused")
 PARSER.add_argument("--threads", type=int, default=1, help="torch threads (a training run's learner: 1)")
 PARSER.add_argument("--default-malloc", action="store_true", help="leave glibc's malloc settings alone")
@@ -89,9 +95,9 @@ def code_path(path: str):
         native._LIB = lib
 
 
-def time_variant(spec: str, preset: str, batch: int, repeats: int, paths: list[str]) -> dict[str, tuple]:
-    """Per path: (median s of one update, median ms of one greedy action) of ``spec`` (``variant`` or
-    ``variant:ssa_order``)."""
+def time_path(spec: str, preset: str, batch: int, repeats: int, path: str) -> tuple[list, list]:
+    """Seconds of ``repeats`` DQN updates and ms of as many greedy actions (5 each) of ``spec``
+    (``variant`` or ``variant:ssa_order``) on ``path``, after one warm-up."""
     variant, _, order = spec.partition(":")
     overrides = {"ssa_order": order} if order else {}
     torch.manual_seed(0)
@@ -122,24 +128,34 @@ def time_variant(spec: str, preset: str, batch: int, repeats: int, paths: list[s
         loss.backward()
         optimiser.step()
 
-    def act() -> None:
-        with torch.no_grad():
-            actor(one).argmax(dim=1)
-
-    times: dict[str, tuple[list[float], list[float]]] = {path: ([], []) for path in paths}
-    for repeat in range(repeats + 1):  # repeat 0 warms up (allocator, oneDNN primitive caches)
-        for path in paths:
-            with code_path(path):
-                start = time.perf_counter()
-                update()
-                middle = time.perf_counter()
+    updates, acts = [], []
+    with code_path(path):
+        for repeat in range(repeats + 1):  # repeat 0 warms up (allocator, oneDNN primitive caches)
+            start = time.perf_counter()
+            update()
+            middle = time.perf_counter()
+            with torch.no_grad():
                 for _ in range(5):
-                    act()
-                end = time.perf_counter()
+                    actor(one).argmax(dim=1)
             if repeat:
-                times[path][0].append(middle - start)
-                times[path][1].append((end - middle) / 5 * 1e3)
-    return {path: (statistics.median(u), statistics.median(a)) for path, (u, a) in times.items()}
+                updates.append(middle - start)
+                acts.append((time.perf_counter() - middle) / 5 * 1e3)
+    return updates, acts
+
+
+def time_variant(spec: str, preset: str, batch: int, paths: list[str]) -> dict[str, tuple]:
+    """Per path: (median s of one update, median ms of one action), each path in its own processes."""
+    samples: dict[str, tuple[list, list]] = {path: ([], []) for path in paths}
+    flags = [f"--repeats={ARGS.repeats}", f"--threads={ARGS.threads}"]
+    flags += ["--default-malloc"] * ARGS.default_malloc + ["--thp"] * ARGS.thp
+    for round_ in range(ARGS.rounds):
+        for path in paths if round_ % 2 == 0 else paths[::-1]:
+            command = [sys.executable, __file__, *flags, "--worker", preset, str(batch), spec, path]
+            out = subprocess.run(command, check=True, capture_output=True, text=True).stdout
+            updates, acts = json.loads(out.strip().splitlines()[-1])
+            samples[path][0].extend(updates)
+            samples[path][1].extend(acts)
+    return {path: (statistics.median(u), statistics.median(a)) for path, (u, a) in samples.items()}
 
 
 AUTHORS_MODULES = {"ann": "non_spiking", "ssa": "SSA", "ttsa": "TTSA"}
@@ -190,6 +206,10 @@ def time_authors(folder: str, variant: str, batch: int, repeats: int) -> tuple[f
 def main() -> int:
     torch.set_num_threads(ARGS.threads)
     malloc = "default" if ARGS.default_malloc else f"keep freed memory: {keep_freed_memory()}"
+    if ARGS.worker:
+        preset, batch, spec, path = ARGS.worker
+        print(json.dumps(time_path(spec, preset, int(batch), ARGS.repeats, path)))
+        return 0
     specs = ARGS.variants.split(",")
     paths = ARGS.paths.split(",")
     unknown = set(paths) - {"reference", "fused"}
@@ -197,7 +217,8 @@ def main() -> int:
         PARSER.error(f"unknown path(s) {', '.join(sorted(unknown))}; valid: reference, fused")
     print(
         f"# one DQN update (online fwd+bwd+Adam, target fwd) and one greedy action (batch 1), medians of "
-        f"{ARGS.repeats}; torch {torch.__version__}, {torch.get_num_threads()} thread(s), malloc {malloc}, "
+        f"{ARGS.rounds} x {ARGS.repeats} (a process per path and round); torch {torch.__version__}, "
+        f"{torch.get_num_threads()} thread(s), malloc {malloc}, "
         f"THP {os.environ.get('THP_MEM_ALLOC_ENABLE', '0')}, "
         f"C kernels {'built' if native.lib() else 'absent'}"
     )
@@ -211,7 +232,7 @@ def main() -> int:
         for batch in (int(b) for b in ARGS.batches.split(",")):
             ann: dict[str, tuple] | None = None
             for spec in specs:
-                got = time_variant(spec, preset, batch, ARGS.repeats, paths)
+                got = time_variant(spec, preset, batch, paths)
                 if spec == "ann":
                     ann = got
                 row = "".join(f" {got[path][0]:11.3f}" for path in paths)
