@@ -251,16 +251,16 @@ def run_training(variant: str, out: Path, **overrides) -> dict:
     spec = prepare_run(out, variant=variant, scenario="highway", preset="cpu", seed=0, resume=False,
                        force=True, **overrides)
     undo = instrument(clock, workers)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     try:
         last_eval = dqn.train(spec, out, device="cpu", quiet=True, log=lambda _: None)
     finally:
         undo()
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu_start
     with open(out / "train.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    return {"wall": wall, "clock": clock, "workers": dict(workers), "last_eval": last_eval, "rows": rows,
-            "steps": spec.dqn.total_timesteps}
+    return {"wall": wall, "cpu": cpu, "clock": clock, "workers": dict(workers), "last_eval": last_eval,
+            "rows": rows, "steps": spec.dqn.total_timesteps}
 
 
 def report_run(run: dict) -> None:
@@ -282,6 +282,12 @@ def report_run(run: dict) -> None:
     for part in WORKER_PARTS:
         s = run["workers"].get(part, 0.0)
         print(f"  {part:<28} {s:7.1f} {100 * s / wall:7.1f}")
+    workers = sum(run["workers"].values())
+    # Alone on the 2 cores the learner's CPU time bounds the wall time from below, and so does half
+    # the CPU work of all processes together; the larger of the two is a floor, not a prediction.
+    floor = max(run["cpu"], (run["cpu"] + workers) / 2)
+    print(f"CPU time: learner process {run['cpu']:.0f} s, env workers {workers:.0f} s; on 2 free cores the "
+          f"run could not take less than {floor:.0f} s = {floor / 60:.1f} min")
 
 
 def evaluate_model(path: Path, episodes: int = 20, seed: int = 0) -> dict:
