@@ -188,3 +188,27 @@ def test_native_rate_encoder_gives_the_reference_spikes_and_leaves_the_same_rand
     assert all(torch.equal(a, b) for a, b in zip(*runs, strict=True))
     steps = runs[0][0].view(5, *shape).flatten(1)
     assert steps[:, 0].sum() == 0 and steps[:, 1].sum() == 5  # P = 0 never fires, P = 1 always
+
+
+def test_kernels_split_across_threads_give_the_same_numbers(monkeypatch):
+    from spikeprof.nets import lif_kernels
+    from spikeprof.nets.neurons import BinaryLeaky, TernaryLeaky
+
+    gen = torch.Generator().manual_seed(9)
+    q = torch.randint(-1, 2, (3, 6, 20, 4), generator=gen).float().requires_grad_()
+    k = torch.randint(-1, 2, (3, 6, 33, 4), generator=gen).float().requires_grad_()
+    v = torch.randn(3, 6, 33, 4, generator=gen).requires_grad_()
+    current = (torch.randn(3 * 4, 50, generator=gen) * 2).requires_grad_()
+    monkeypatch.setattr(lif_kernels, "_GRAIN", 16)  # let even these small calls split
+    results = []
+    threads = torch.get_num_threads()
+    try:
+        for n in (1, 3):
+            torch.set_num_threads(n)
+            out = ttsa_kernel.TTSAMap.apply(q, k, v, 0.6, 1.0, None, 2.0)
+            spikes = [make(steps_per_call=3, fused=True)(current)[0] for make in (BinaryLeaky, TernaryLeaky)]
+            loss = (out * out).sum() + sum((s * torch.arange(s.numel()).view_as(s)).sum() for s in spikes)
+            results.append((out.detach(), *spikes, *torch.autograd.grad(loss, (q, k, v, current))))
+    finally:
+        torch.set_num_threads(threads)
+    assert all(torch.equal(a, b) for a, b in zip(*results, strict=True))
