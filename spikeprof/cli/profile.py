@@ -104,6 +104,11 @@ def profile(
     energy_model: list[str] = typer.Option([], "--energy-model", help=_ENERGY_HELP),
     formats: list[str] = typer.Option([], "--format", help="Extra outputs: json | md (repeatable)."),
     device: str = typer.Option("cpu", help="cpu | cuda"),
+    training_step: bool = typer.Option(
+        False, "--training-step",
+        help="Also count one DQN update per model (forward, backward, Adam step, target forward): "
+             "training_step.csv.",
+    ),
 ) -> None:
     """Profile checkpoints over greedy rollouts: layers.csv, timesteps.csv, summary.csv/json, energy.csv,
     breakeven.csv and PNGs."""
@@ -136,6 +141,10 @@ def profile(
         }
         written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=models)
         _print_summary(out / "summary.json")
+        if training_step:
+            from spikeprof.cli.training_step import profile_training_steps
+
+            written.append(profile_training_steps(loaded, seed, device, table, out))
         typer.echo(f"wrote {len(written)} files to {out}")
 
 
