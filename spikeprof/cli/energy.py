@@ -29,7 +29,7 @@ def energy_models(
         from spikeprof.profiler.energy.hardware import load_profile
 
         users = [load_profile(path) for path in profile]
-        sections = [section for section in catalog(users) if section.title != "Estimators"]
+        sections = list(catalog(users))
         sections.append(_selection())
     from rich.console import Console
 
@@ -41,7 +41,7 @@ def energy_models(
 
 
 def _selection() -> Section:
-    """How `spikeprof profile --energy-model` names the estimators (replaces the catalog's usage lines)."""
+    """How `spikeprof profile --energy-model` names the estimators."""
     from spikeprof.profiler.energy.catalog import Section
     from spikeprof.reporting.energy_models import DEFAULT_SPECS, valid_specs
 

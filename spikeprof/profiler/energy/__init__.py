@@ -21,7 +21,7 @@ out (the ``memory`` and ``hardware`` estimators below add it), and compute-only 
 spiking nets: counting memory too, SNNs beat equivalent quantised
 ANNs only below roughly 6 % spike rate at T = 5 (Yan et al. 2024, arXiv 2409.08290).
 
-Two compute-only estimates, side by side (the ones the reports use today):
+Two compute-only estimates (the named estimators `compute` and `paper` build on them):
 
 * ``layerwise``: ``macs x e_mac + acs x e_ac + other_adds x e_add + other_mults x e_mult``,
   from the profiler's value-aware counts; every term included.
@@ -46,12 +46,12 @@ The package (every figure in pJ; every constant with its source in its docstring
 * ``hardware``: per-event hardware profiles (Loihi, TrueNorth, SpiNNaker 1 and 2), user profiles
   (JSON), ``profile_energy``.
 * ``models`` / ``estimators``: the named estimators (``paper``, ``compute``, ``memory`` per dataflow,
-  ``hardware:<profile>``, ``simple``) per layer and net, as Ranges; ``ratio``.
+  ``hardware:<profile>``, ``simple``, ``lemaire``, ``lemaire-exact``) per layer and net, as Ranges;
+  ``ratio``. ``lemaire``: Lemaire et al.'s analytical model (as SpikingJelly 2.0 runs it).
 * ``breakeven``: the input spike density at which a spiking layer's energy equals its ANN's.
 * ``catalog``: what ``spikeprof energy-models`` lists.
 
-The constants, memory levels, hardware profiles and named estimators are not yet used by any
-report: the reports use ``layerwise`` and ``paper`` only.
+Which estimators a report shows is the application's choice (``spikeprof profile --energy-model``).
 """
 
 from spikeprof.profiler.energy.compute import Energy, layerwise_energy, paper_energy, per_episode

@@ -1,8 +1,8 @@
 """What ``spikeprof energy-models`` lists: every table, memory level, constant and hardware profile.
 
 Plain data (titles, column names, rows of strings, notes), so the CLI only renders it. The named
-estimators (``estimators.ESTIMATORS``) are listed from their registry; the reports still use only
-the compute-only ``layerwise`` and ``paper`` figures.
+estimators (``estimators.ESTIMATORS``) are listed from their registry; which of them a report uses
+is the application's choice (``spikeprof profile --energy-model``), not listed here.
 """
 
 from __future__ import annotations
@@ -16,12 +16,6 @@ from spikeprof.profiler.energy.hardware import PROFILES, HardwareProfile
 from spikeprof.profiler.energy.memory import LEVELS
 from spikeprof.profiler.energy.ranges import Range
 from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES
-
-ESTIMATORS = (
-    "estimators in use by `spikeprof profile`: layerwise and paper, compute only (Horowitz tables)",
-    "the named estimators above (memory, hardware, simple, ...) are an engine library "
-    "(spikeprof.profiler.energy.estimators, breakeven): no report uses them yet",
-)
 
 
 @dataclass(frozen=True)
@@ -104,7 +98,7 @@ def estimators_section() -> Section:
                  f"with qualia's formula (low - high); spike events read / written at a {fifo:g}-word FIFO "
                  "(SpikingJelly's default, after the paper's experiments)")
     columns = ("estimator", "includes", "excludes")
-    return Section("Named estimators (engine library, pJ)", columns, rows, notes)
+    return Section("Named estimators (pJ)", columns, rows, notes)
 
 
 def catalog(user_profiles: Iterable[HardwareProfile] = ()) -> list[Section]:
@@ -113,5 +107,4 @@ def catalog(user_profiles: Iterable[HardwareProfile] = ()) -> list[Section]:
     sections += [profile_section(profile) for profile in PROFILES.values()]
     sections += [profile_section(profile, "User profile") for profile in user_profiles]
     sections.append(estimators_section())
-    sections.append(Section("Estimators", (), [], list(ESTIMATORS)))
     return sections

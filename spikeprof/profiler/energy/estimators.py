@@ -26,8 +26,7 @@ lemaire-exact          lemaire with the exact event fan-outs (the          as le
                        counter's ACs) and attention products
 =====================  ==================================================  ==============================
 
-Sources: each ``EstimatorInfo.sources``; the formulas in :mod:`models`. These estimators are an
-engine library: the reports (``spikeprof profile``) do not use them yet.
+Sources: each ``EstimatorInfo.sources``; the formulas in :mod:`models` and :mod:`lemaire`.
 """
 
 from __future__ import annotations
