@@ -13,7 +13,7 @@ import time
 
 from conftest import TINY, read_rows, run_cli
 
-STEPS = 200
+STEPS = 400  # long enough that the interrupt finds a trial still training
 ARGS = ["sweep", "--variants", "ann", "--seeds", "0-1", "--steps", str(STEPS), "--checkpoint-every", "50",
         *TINY]
 
@@ -52,8 +52,18 @@ def test_ctrl_c_stops_the_sweep_and_the_same_command_resumes_it(tmp_path):
     result = run_cli(*ARGS, "--out", str(out))
     assert result.returncode == 0, result.stdout + result.stderr
     assert "2 trials: 0 finished, 2 to run (2 started before: ann-s0, ann-s1)" in result.stdout
+    resumed_any = False
     for trial in trials:
-        resumed = re.findall(r"resume from step (\d+)", (trial / "trial.log").read_text())
-        assert len(resumed) == 1 and 50 <= int(resumed[0]) < STEPS
+        log = (trial / "trial.log").read_text()
+        resumed = re.findall(r"resume from step (\d+)", log)
+        # On a loaded machine one trial may have trained to the end before Ctrl-C reached it; then the
+        # rerun goes straight on to evaluate. Either way no trial starts its training over.
+        assert log.count("start:") == 1, log
+        if resumed:
+            assert len(resumed) == 1 and 50 <= int(resumed[0]) < STEPS, log
+            resumed_any = True
+        else:
+            assert f"eval step {STEPS}" in log, log  # trained to the end before the interrupt
         assert int(read_rows(trial / "eval.csv")[-1]["step"]) == STEPS
+    assert resumed_any  # the interrupt came while at least one trial was still training
     assert [r["status"] for r in read_rows(out / "sweep.csv")] == ["done", "done"]
