@@ -71,7 +71,10 @@ class _SpikingAttentionBase(nn.Module):
         self.out_lif = BinaryLeaky(beta=beta, threshold=threshold, steps_per_call=num_steps)
 
     def _project_out(self, heads: torch.Tensor) -> torch.Tensor:
-        out = self.out_bn(self.out_proj(merge_heads(heads)))
+        return self._project_tokens(merge_heads(heads))
+
+    def _project_tokens(self, tokens: torch.Tensor) -> torch.Tensor:
+        out = self.out_bn(self.out_proj(tokens))
         return step_over_time(self.out_lif, out, self.num_steps)
 
 
@@ -177,22 +180,22 @@ class TernaryTemporalAttention(_SpikingAttentionBase):
         self.attn_lif = BinaryLeaky(beta=beta, threshold=attn_threshold, inplace=True, steps_per_call=1)
 
     def _ternary(self, name: str, x: torch.Tensor) -> torch.Tensor:
+        """Ternary spike tokens ``[T*B, N, D]`` of the ``q`` or ``k`` projection."""
         proj, bn, tsn = (getattr(self, f"{name}_{part}") for part in ("proj", "bn", "tsn"))
-        return split_heads(step_over_time(tsn, bn(proj(x)), self.num_steps), self.num_heads)
+        return step_over_time(tsn, bn(proj(x)), self.num_steps)
 
     def forward(self, xq: torch.Tensor, xkv: torch.Tensor) -> torch.Tensor:
         T, H = self.num_steps, self.num_heads
-        # Per step, 3-D [B*H, ., .] operands for bmm: a 4-D ``@`` would re-expand and reshape its
-        # operands at every step (several extra ops each, which a dispatch-level profiler pays for).
-        q = self._ternary("q", xq)
-        batch_heads, nq = q.shape[0] // T * H, q.shape[2]
-        k = self._ternary("k", xkv)
-        v = split_heads(self.v_proj(xkv), H)
+        q, k, v = self._ternary("q", xq), self._ternary("k", xkv), self.v_proj(xkv)
         factor = self.scale.factor if self.scale is not None else None
         if self.scale is None or unobserved(self.scale):
-            fused = attention_map_product(q, k, v, T, self.attn_lif, factor)
+            fused = attention_map_product(q, k, v, T, H, self.attn_lif, factor)
             if fused is not None:  # the same numbers in one kernel call (``ttsa_kernel``)
-                return self._project_out(fused)
+                return self._project_tokens(fused)
+        # Per step, 3-D [B*H, ., .] operands for bmm: a 4-D ``@`` would re-expand and reshape its
+        # operands at every step (several extra ops each, which a dispatch-level profiler pays for).
+        q, k, v = split_heads(q, H), split_heads(k, H), split_heads(v, H)
+        batch_heads, nq = q.shape[0] // T * H, q.shape[2]
         q = q.reshape(T, batch_heads, nq, -1).unbind(0)
         k_t = k.transpose(-2, -1)
         k_t = k_t.reshape(T, batch_heads, *k_t.shape[2:]).unbind(0)

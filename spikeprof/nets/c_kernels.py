@@ -19,9 +19,8 @@ SOURCE = r"""
 #include <immintrin.h>
 #endif
 
-/* Layouts (float32, contiguous; Nqp = queries padded with zeros to a multiple of L; D = 4):
-   forward: qT, outT [T][BH][D][Nqp]; k, v [T][BH][Nk][D]. One block = L queries of one
-   batch-head; its membrane [Nk][L] stays in L1 over the T steps. */
+/* TTSA: float32, D = 4 per head. One block = L queries (forward) or keys (backward) of one
+   batch-head; the forward block's membrane [Nk][L] stays in L1 over the T steps. */
 #define L 16
 #define D 4
 
@@ -234,54 +233,81 @@ static inline vec membrane(int first, vec prev, vec s, vec beta, vec th) {
     return MASK_SUB(x, GT(prev, th), th);
 }
 
-/* out = per step BSN(Q K^T (* scale)) V for batch-heads b0 <= b < b1; work: Nk*L floats */
-void ttsa_forward(int T, int BH, int Nqp, int Nk, const float *qT, const float *k, const float *v,
-                  float beta_, float th_, float scale, int use_scale, float *outT, float *work,
-                  int b0, int b1) {
+/* The TTSA kernels read and write the nets' own token layout [T][B][N][H][D] (heads side by side in
+   the model dimension, D = 4 per head), so no transposed or padded copies are made: one unit of
+   work is a batch-head bh = b * H + h; tokens of one head are H * D floats apart. */
+typedef struct { int T, B, H, Nq, Nk; } dims;
+
+static inline size_t at(dims g, int t, int b, int n, int N, int h) {
+    return (((size_t)t * g.B + b) * N + n) * (size_t)(g.H * D) + (size_t)h * D;
+}
+
+/* component d of tokens n0 .. n0 + L - 1 of one head (zeros past N) as a vector */
+static inline vec gather(const float *x, dims g, int t, int b, int n0, int N, int h, int d) {
+    float lanes[L];
+    for (int l = 0; l < L; l++) lanes[l] = n0 + l < N ? x[at(g, t, b, n0 + l, N, h) + d] : 0.0f;
+    return LOAD(lanes);
+}
+
+static inline void scatter(float *x, dims g, int t, int b, int n0, int N, int h, int d, vec v) {
+    float lanes[L];
+    STORE(lanes, v);
+    for (int l = 0; l < L && n0 + l < N; l++) x[at(g, t, b, n0 + l, N, h) + d] = lanes[l];
+}
+
+/* out = per step BSN(Q K^T (* scale)) V for batch-heads bh0 <= bh < bh1; work: Nk*L floats.
+   q, out [T][B][Nq][H][D]; k, v [T][B][Nk][H][D]. */
+void ttsa_forward(int T, int B, int H, int Nq, int Nk, const float *q, const float *k, const float *v,
+                  float beta_, float th_, float scale, int use_scale, float *out, float *work,
+                  int bh0, int bh1) {
+    const dims g = {T, B, H, Nq, Nk};
     const vec beta = SET1(beta_), th = SET1(th_), sc = SET1(scale);
-    for (int b = b0; b < b1; b++)
-        for (int i = 0; i < Nqp; i += L)
+    for (int bh = bh0; bh < bh1; bh++) {
+        const int b = bh / H, h = bh % H;
+        for (int i = 0; i < Nq; i += L)
             for (int t = 0; t < T; t++) {
-                const size_t tb = (size_t)t * BH + b;
-                const float *kb = k + tb * Nk * D, *vb = v + tb * Nk * D;
-                vec q[D], a[D];
+                vec qv[D], a[D];
                 for (int d = 0; d < D; d++) {
-                    q[d] = LOAD(qT + (tb * D + d) * Nqp + i);
+                    qv[d] = gather(q, g, t, b, i, Nq, h, d);
                     a[d] = ZERO();
                 }
+                const float *kb = k + at(g, t, b, 0, Nk, h), *vb = v + at(g, t, b, 0, Nk, h);
+                const size_t stride = (size_t)H * D;
                 for (int j = 0; j < Nk; j++) {
                     float *mj = work + (size_t)j * L;
-                    vec s = score(q, kb + j * D, use_scale, sc);
+                    vec s = score(qv, kb + j * stride, use_scale, sc);
                     vec m = membrane(t == 0, t ? LOAD(mj) : ZERO(), s, beta, th);
                     STORE(mj, m);
                     mask spk = GT(m, th);
-                    for (int d = 0; d < D; d++) a[d] = MASK_ADD(a[d], spk, SET1(vb[j * D + d]));
+                    for (int d = 0; d < D; d++) a[d] = MASK_ADD(a[d], spk, SET1(vb[j * stride + d]));
                 }
-                for (int d = 0; d < D; d++) STORE(outT + (tb * D + d) * Nqp + i, a[d]);
+                for (int d = 0; d < D; d++) scatter(out, g, t, b, i, Nq, h, d, a[d]);
             }
+    }
 }
 
-/* gradients of ttsa_forward for batch-heads b0 <= b < b1, vectorised over keys (L per block, Nkp
-   = keys padded with zero keys and values): q, go = dL/dout, gq [T][BH][Nq][D]; kT, vT, gkT, gvT
-   [T][BH][D][Nkp]. Surrogate (alpha/2) / (1 + (pi/2 alpha (m - th))^2); work: (T+1)*Nkp*Nq +
-   Nq*D*L floats. The membrane trace is recomputed as ttsa_forward computes it, bit for bit. */
-void ttsa_backward(int T, int BH, int Nq, int Nkp, const float *q, const float *kT, const float *vT,
+/* gradients of ttsa_forward for batch-heads bh0 <= bh < bh1 (go = dL/dout), vectorised over keys (L
+   per block); gq, gk, gv in the inputs' layouts, overwritten. Surrogate (alpha/2) / (1 + (pi/2 alpha
+   (m - th))^2). work: (T+1)*Nkb*Nq + Nq*D*L floats, Nkb = Nk rounded up to L. The membrane trace is
+   recomputed as ttsa_forward computes it, bit for bit. */
+void ttsa_backward(int T, int B, int H, int Nq, int Nk, const float *q, const float *k, const float *v,
                    const float *go, float beta_, float th_, float scale, int use_scale, float alpha,
-                   float *gq, float *gkT, float *gvT, float *work, int b0, int b1) {
-    const size_t block = (size_t)Nq * L, nb = Nkp / L;
-    float *trace = work, *g = trace + T * nb * block, *gqacc = g + nb * block;
+                   float *gq, float *gk, float *gv, float *work, int bh0, int bh1) {
+    const dims g = {T, B, H, Nq, Nk};
+    const size_t block = (size_t)Nq * L, nb = (Nk + L - 1) / L;
+    float *trace = work, *gnext = trace + T * nb * block, *gqacc = gnext + nb * block;
     const float cf = (float)(M_PI / 2.0 * alpha);
     const vec beta = SET1(beta_), th = SET1(th_), sc = SET1(scale), c = SET1(cf * cf);
     const vec half = SET1(alpha / 2.0f), one = SET1(1.0f);
-    for (int b = b0; b < b1; b++) {
+    for (int bh = bh0; bh < bh1; bh++) {
+        const int b = bh / H, h = bh % H;
         for (int t = 0; t < T; t++)
             for (size_t jb = 0; jb < nb; jb++) {
-                const size_t tb = (size_t)t * BH + b;
                 vec kv[D];
-                for (int d = 0; d < D; d++) kv[d] = LOAD(kT + (tb * D + d) * Nkp + jb * L);
+                for (int d = 0; d < D; d++) kv[d] = gather(k, g, t, b, (int)(jb * L), Nk, h, d);
                 float *m = trace + (t * nb + jb) * block;
                 for (int i = 0; i < Nq; i++) {
-                    const float *qi = q + (tb * Nq + i) * D;
+                    const float *qi = q + at(g, t, b, i, Nq, h);
                     vec s = MUL(SET1(qi[0]), kv[0]);
                     for (int d = 1; d < D; d++) s = FMA(SET1(qi[d]), kv[d], s);
                     if (use_scale) s = MUL(s, sc);
@@ -290,19 +316,18 @@ void ttsa_backward(int T, int BH, int Nq, int Nkp, const float *q, const float *
                 }
             }
         for (int t = T - 1; t >= 0; t--) {
-            const size_t tb = (size_t)t * BH + b;
             memset(gqacc, 0, sizeof(float) * Nq * D * L);
             for (size_t jb = 0; jb < nb; jb++) {
-                vec kv[D], vv[D], gk[D], gv[D];
+                vec kv[D], vv[D], gkv[D], gvv[D];
                 for (int d = 0; d < D; d++) {
-                    kv[d] = LOAD(kT + (tb * D + d) * Nkp + jb * L);
-                    vv[d] = LOAD(vT + (tb * D + d) * Nkp + jb * L);
-                    gk[d] = gv[d] = ZERO();
+                    kv[d] = gather(k, g, t, b, (int)(jb * L), Nk, h, d);
+                    vv[d] = gather(v, g, t, b, (int)(jb * L), Nk, h, d);
+                    gkv[d] = gvv[d] = ZERO();
                 }
                 const float *m = trace + (t * nb + jb) * block;
-                float *gb = g + jb * block;
+                float *gb = gnext + jb * block;
                 for (int i = 0; i < Nq; i++) {
-                    const float *goi = go + (tb * Nq + i) * D, *qi = q + (tb * Nq + i) * D;
+                    const float *goi = go + at(g, t, b, i, Nq, h), *qi = q + at(g, t, b, i, Nq, h);
                     vec mi = LOAD(m + i * L), gs = MUL(SET1(goi[0]), vv[0]);
                     for (int d = 1; d < D; d++) gs = FMA(SET1(goi[d]), vv[d], gs);
                     vec x = SUB(mi, th);
@@ -313,17 +338,19 @@ void ttsa_backward(int T, int BH, int Nq, int Nkp, const float *q, const float *
                     mask spk = GT(mi, th);
                     float *acc = gqacc + (size_t)i * D * L;
                     for (int d = 0; d < D; d++) {
-                        gk[d] = FMA(gm, SET1(qi[d]), gk[d]);
-                        gv[d] = MASK_ADD(gv[d], spk, SET1(goi[d]));
+                        gkv[d] = FMA(gm, SET1(qi[d]), gkv[d]);
+                        gvv[d] = MASK_ADD(gvv[d], spk, SET1(goi[d]));
                         STORE(acc + d * L, FMA(gm, kv[d], LOAD(acc + d * L)));
                     }
                 }
                 for (int d = 0; d < D; d++) {
-                    STORE(gkT + (tb * D + d) * Nkp + jb * L, gk[d]);
-                    STORE(gvT + (tb * D + d) * Nkp + jb * L, gv[d]);
+                    scatter(gk, g, t, b, (int)(jb * L), Nk, h, d, gkv[d]);
+                    scatter(gv, g, t, b, (int)(jb * L), Nk, h, d, gvv[d]);
                 }
             }
-            for (int id = 0; id < Nq * D; id++) gq[tb * Nq * D + id] = HSUM(LOAD(gqacc + (size_t)id * L));
+            for (int i = 0; i < Nq; i++)
+                for (int d = 0; d < D; d++)
+                    gq[at(g, t, b, i, Nq, h) + d] = HSUM(LOAD(gqacc + ((size_t)i * D + d) * L));
         }
     }
 }

@@ -140,8 +140,8 @@ def lib() -> ctypes.CDLL | None:
     except (OSError, subprocess.SubprocessError):
         return None
     i, f, p = ctypes.c_int, ctypes.c_float, ctypes.c_void_p
-    loaded.ttsa_forward.argtypes = [i] * 4 + [p] * 3 + [f, f, f, i, p, p, i, i]
-    loaded.ttsa_backward.argtypes = [i] * 4 + [p] * 4 + [f, f, f, i, f, p, p, p, p, i, i]
+    loaded.ttsa_forward.argtypes = [i] * 5 + [p] * 3 + [f, f, f, i, p, p, i, i]
+    loaded.ttsa_backward.argtypes = [i] * 5 + [p] * 4 + [f, f, f, i, f, p, p, p, p, i, i]
     loaded.rate_encode_u8.argtypes = [i, ctypes.c_long, p, p, p]
     n = ctypes.c_long
     loaded.lif_forward.argtypes = [i, i, n] + [p] * 3 + [f] * 3 + [p, p, n, n]

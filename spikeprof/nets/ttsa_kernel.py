@@ -12,8 +12,8 @@ op-counting profiler sees the reference ops and the neuron's per-step calls) and
 no hooks or wrapped ``forward``. The neuron's state is left fresh (``reset_mem``): every forward
 of the nets starts from it anyway.
 
-Memory: saves Q, K and V (``[T*B, H, N, d]`` each), not the ``[T, B*H, Nq, Nk]`` membrane trace,
-which backward recomputes one batch-head at a time.
+Memory: saves Q, K and V (``[T*B, N, D]`` each, the nets' token layout: no transposed copies), not
+the ``[T, B*H, Nq, Nk]`` membrane trace, which backward recomputes one batch-head at a time.
 """
 
 from __future__ import annotations
@@ -26,61 +26,55 @@ from spikeprof.nets import lif_kernels, native
 from spikeprof.nets.native import ptr
 
 LANES = 16
-"""Queries (forward) or keys (backward) per block of the kernels: padded with zeros to a multiple."""
+"""Queries (forward) or keys (backward) per block of the kernels."""
 HEAD_DIM = 4
 """The per-head width the kernels are written for (32 / 8 in both presets); others: reference path."""
 
 
-def _padded(x: torch.Tensor, size: int) -> torch.Tensor:
-    """``x [..., n]`` with zeros appended to the last dimension up to ``size``, contiguous."""
-    return torch.nn.functional.pad(x, (0, size - x.shape[-1])).contiguous()
-
-
 class TTSAMap(torch.autograd.Function):
-    """``apply(q [T, BH, Nq, 4], k [T, BH, Nk, 4], v [T, BH, Nk, 4], beta, threshold, scale, alpha)``
-    -> ``[T, BH, Nq, 4]``: per step t, ``BSN(Q_t K_t^T * scale) V_t`` with the binary neuron's
-    membrane carried from step to step (fresh at t = 0); ``scale`` None: no scaling. Float32 CPU
+    """``apply(q [T*B, Nq, H*4], k [T*B, Nk, H*4], v [T*B, Nk, H*4], steps, heads, beta, threshold,
+    scale, alpha)`` -> ``[T*B, Nq, H*4]``: per step t and head, ``BSN(Q_t K_t^T * scale) V_t`` with
+    the binary neuron's membrane carried from step to step (fresh at t = 0), heads side by side in
+    the last dimension as the nets' tokens hold them; ``scale`` None: no scaling. Float32 CPU
     tensors; the forward equals the reference's bit for bit when Q and K hold small integers
     (ternary spikes). Saves q, k, v."""
 
     @staticmethod
-    def forward(ctx, q, k, v, beta, threshold, scale, alpha):  # type: ignore[override]
-        steps, heads, nq, d = q.shape
-        nk = k.shape[2]
-        if d != HEAD_DIM or k.shape != (steps, heads, nk, d) or v.shape != k.shape:
-            raise ValueError(f"TTSAMap needs q [T, BH, Nq, {HEAD_DIM}], k and v [T, BH, Nk, {HEAD_DIM}]; "
-                             f"got {tuple(q.shape)}, {tuple(k.shape)}, {tuple(v.shape)}")
+    def forward(ctx, q, k, v, steps, heads, beta, threshold, scale, alpha):  # type: ignore[override]
+        n, nq, width = q.shape
+        nk = k.shape[1]
+        if width != heads * HEAD_DIM or k.shape != (n, nk, width) or v.shape != k.shape or n % steps:
+            raise ValueError(f"TTSAMap needs q [T*B, Nq, H*{HEAD_DIM}], k and v [T*B, Nk, H*{HEAD_DIM}] "
+                             f"(T={steps}, H={heads}); got {tuple(q.shape)}, {tuple(k.shape)}, "
+                             f"{tuple(v.shape)}")
         if not all(x.dtype == torch.float32 and x.device.type == "cpu" for x in (q, k, v)):
             raise ValueError("TTSAMap needs float32 CPU tensors")
-        k, v = k.contiguous(), v.contiguous()
-        nqp = -(-nq // LANES) * LANES
-        qT = _padded(q.transpose(-1, -2), nqp)  # [T, BH, d, Nqp]: zero queries, dropped below
-        outT = torch.empty_like(qT)
+        q, k, v = q.contiguous(), k.contiguous(), v.contiguous()
+        out = torch.empty_like(q)
         use_scale = scale is not None
-        args = (steps, heads, nqp, nk, ptr(qT), ptr(k), ptr(v), beta, threshold, scale if use_scale else 1.0,
-                int(use_scale), ptr(outT))
-        native.split_run(native.lib().ttsa_forward, heads, args, work_floats=nk * LANES)
+        dims = (steps, n // steps, heads, nq, nk)
+        args = (*dims, ptr(q), ptr(k), ptr(v), beta, threshold, scale if use_scale else 1.0, int(use_scale),
+                ptr(out))
+        native.split_run(native.lib().ttsa_forward, dims[1] * heads, args, work_floats=nk * LANES)
         ctx.save_for_backward(q, k, v)
-        ctx.params = (beta, threshold, scale, alpha)
-        return outT[..., :nq].transpose(-1, -2)
+        ctx.params = (dims, beta, threshold, scale, alpha)
+        return out
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad_out):  # type: ignore[override]
         q, k, v = ctx.saved_tensors
-        beta, threshold, scale, alpha = ctx.params
-        steps, heads, nq, d = q.shape
-        nk = k.shape[2]
-        nkp = -(-nk // LANES) * LANES
-        q, go = q.contiguous(), grad_out.contiguous()
-        kT, vT = _padded(k.transpose(-1, -2), nkp), _padded(v.transpose(-1, -2), nkp)  # zero keys
-        gq, gkT, gvT = torch.empty_like(q), torch.empty_like(kT), torch.empty_like(vT)
+        dims, beta, threshold, scale, alpha = ctx.params
+        steps, batch, heads, nq, nk = dims
+        go = grad_out.contiguous()
+        gq, gk, gv = torch.empty_like(q), torch.empty_like(k), torch.empty_like(v)
         use_scale = scale is not None
-        args = (steps, heads, nq, nkp, ptr(q), ptr(kT), ptr(vT), ptr(go), beta, threshold,
-                scale if use_scale else 1.0, int(use_scale), alpha, ptr(gq), ptr(gkT), ptr(gvT))
-        work = (steps + 1) * nkp * nq + nq * d * LANES
-        native.split_run(native.lib().ttsa_backward, heads, args, work_floats=work)
-        return gq, gkT[..., :nk].transpose(-1, -2), gvT[..., :nk].transpose(-1, -2), None, None, None, None
+        args = (*dims, ptr(q), ptr(k), ptr(v), ptr(go), beta, threshold, scale if use_scale else 1.0,
+                int(use_scale), alpha, ptr(gq), ptr(gk), ptr(gv))
+        blocks = -(-nk // LANES)
+        work = (steps + 1) * blocks * LANES * nq + nq * HEAD_DIM * LANES
+        native.split_run(native.lib().ttsa_backward, batch * heads, args, work_floats=work)
+        return gq, gk, gv, None, None, None, None, None, None
 
 
 def unobserved(module: torch.nn.Module) -> bool:
@@ -95,21 +89,16 @@ def unobserved(module: torch.nn.Module) -> bool:
     )
 
 
-def attention_map_product(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, steps: int, neuron,
-                          scale: float | None) -> torch.Tensor | None:
-    """``q [T*B, H, Nq, d]``, ``k`` and ``v [T*B, H, Nk, d]`` -> ``[T*B, H, Nq, d]``, or None (see
-    the module docstring). ``neuron``: the attention-map ``BinaryLeaky`` (its beta, threshold,
-    alpha and ``fused`` switch)."""
+def attention_map_product(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, steps: int, heads: int,
+                          neuron, scale: float | None) -> torch.Tensor | None:
+    """Tokens ``q [T*B, Nq, D]``, ``k`` and ``v [T*B, Nk, D]`` (``heads`` heads side by side in D) ->
+    the per-head products, merged back to ``[T*B, Nq, D]``, or None (see the module docstring).
+    ``neuron``: the attention-map ``BinaryLeaky`` (its beta, threshold, alpha and ``fused`` switch)."""
     fused = neuron.fused if neuron.fused is not None else lif_kernels.fused_enabled()
     if not fused or not all(x.dtype == torch.float32 and x.device.type == "cpu" for x in (q, k, v)):
         return None
-    if not unobserved(neuron) or not native.usable():
+    if not unobserved(neuron) or not native.usable() or q.shape[-1] != heads * HEAD_DIM:
         return None
-    n, heads, nq, d = q.shape
-    if d != HEAD_DIM:
-        return None
-    shape = (steps, n // steps * heads, -1, d)
-    out = TTSAMap.apply(q.reshape(shape), k.reshape(shape), v.reshape(shape), neuron._beta,
-                        neuron._threshold, scale, neuron.alpha)
+    out = TTSAMap.apply(q, k, v, steps, heads, neuron._beta, neuron._threshold, scale, neuron.alpha)
     neuron.reset_mem()
-    return out.reshape(n, heads, nq, d)
+    return out

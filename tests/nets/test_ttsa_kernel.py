@@ -73,7 +73,7 @@ def test_ttsa_kernel_gives_the_reference_output_bit_for_bit_and_its_gradients(ba
     ref = _forward_backward(module, xq, xkv, fused=False)
     assert kernel_calls == []
     got = _forward_backward(module, xq, xkv, fused=True)
-    assert kernel_calls == [(5, batch * 8, nq, 4)]
+    assert kernel_calls == [(5 * batch, nq, 32)]
     assert torch.equal(got[0], ref[0])
     for g, r in zip(got[1:3] + tuple(got[3]), ref[1:3] + tuple(ref[3]), strict=True):
         torch.testing.assert_close(g, r, rtol=1e-4, atol=1e-5 * r.abs().max().item())
@@ -93,6 +93,11 @@ def _plain_ttsa(q, k, v, beta, th, scale, alpha):
     return torch.stack(outs)
 
 
+def _tokens(heads: torch.Tensor) -> torch.Tensor:
+    """``[T, H, N, 4]`` per-head tensors (B = 1) as the nets' tokens ``[T, N, H*4]``."""
+    return heads.permute(0, 2, 1, 3).flatten(2)
+
+
 @pytest.mark.parametrize("scale", [None, 0.5])
 def test_ttsa_map_function_matches_the_plain_recurrence(scale):
     gen = torch.Generator().manual_seed(7)
@@ -100,19 +105,19 @@ def test_ttsa_map_function_matches_the_plain_recurrence(scale):
     k = torch.randint(-1, 2, (3, 2, 21, 4), generator=gen).float().requires_grad_()
     v = torch.randn(3, 2, 21, 4, generator=gen).requires_grad_()
     grad = torch.randn(3, 2, 9, 4, generator=gen)
-    got = ttsa_kernel.TTSAMap.apply(q, k, v, 0.6, 1.0, scale, 2.0)
-    got_grads = torch.autograd.grad(got, (q, k, v), grad)
+    got = ttsa_kernel.TTSAMap.apply(_tokens(q), _tokens(k), _tokens(v), 3, 2, 0.6, 1.0, scale, 2.0)
+    got_grads = torch.autograd.grad(got, (q, k, v), _tokens(grad))
     want = _plain_ttsa(q, k, v, 0.6, 1.0, scale, 2.0)
     want_grads = torch.autograd.grad(want, (q, k, v), grad)
-    assert torch.equal(got, want.detach())
+    assert torch.equal(got, _tokens(want.detach()))
     for g, w in zip(got_grads, want_grads, strict=True):
         torch.testing.assert_close(g, w, rtol=1e-5, atol=1e-5)
 
 
 def test_ttsa_map_function_refuses_other_layouts():
     with pytest.raises(ValueError, match="needs q"):
-        ttsa_kernel.TTSAMap.apply(torch.zeros(2, 1, 3, 8), torch.zeros(2, 1, 5, 8), torch.zeros(2, 1, 5, 8),
-                                  0.6, 1.0, None, 2.0)
+        ttsa_kernel.TTSAMap.apply(torch.zeros(2, 3, 8), torch.zeros(2, 5, 8), torch.zeros(2, 5, 8),
+                                  2, 1, 0.6, 1.0, None, 2.0)
 
 
 def test_an_op_counting_dispatch_mode_or_a_hook_sees_the_reference_ops_and_neuron_calls(kernel_calls):
@@ -195,9 +200,9 @@ def test_kernels_split_across_threads_give_the_same_numbers(monkeypatch):
     from spikeprof.nets.neurons import BinaryLeaky, TernaryLeaky
 
     gen = torch.Generator().manual_seed(9)
-    q = torch.randint(-1, 2, (3, 6, 20, 4), generator=gen).float().requires_grad_()
-    k = torch.randint(-1, 2, (3, 6, 33, 4), generator=gen).float().requires_grad_()
-    v = torch.randn(3, 6, 33, 4, generator=gen).requires_grad_()
+    q = torch.randint(-1, 2, (3 * 2, 20, 12), generator=gen).float().requires_grad_()  # T 3, B 2, H 3
+    k = torch.randint(-1, 2, (3 * 2, 33, 12), generator=gen).float().requires_grad_()
+    v = torch.randn(3 * 2, 33, 12, generator=gen).requires_grad_()
     current = (torch.randn(3 * 4, 50, generator=gen) * 2).requires_grad_()
     monkeypatch.setattr(lif_kernels, "_GRAIN", 16)  # let even these small calls split
     results = []
@@ -205,7 +210,7 @@ def test_kernels_split_across_threads_give_the_same_numbers(monkeypatch):
     try:
         for n in (1, 3):
             torch.set_num_threads(n)
-            out = ttsa_kernel.TTSAMap.apply(q, k, v, 0.6, 1.0, None, 2.0)
+            out = ttsa_kernel.TTSAMap.apply(q, k, v, 3, 3, 0.6, 1.0, None, 2.0)
             spikes = [make(steps_per_call=3, fused=True)(current)[0] for make in (BinaryLeaky, TernaryLeaky)]
             loss = (out * out).sum() + sum((s * torch.arange(s.numel()).view_as(s)).sum() for s in spikes)
             results.append((out.detach(), *spikes, *torch.autograd.grad(loss, (q, k, v, current))))
