@@ -10,8 +10,10 @@ their per-decision counts side by side.
 Models are built untrained from a fixed seed (``torch.manual_seed(0)``) unless ``--checkpoints
 DIR`` holds ``VARIANT.pt`` files. Timings are CPU time of this process (less sensitive than
 wall time to other jobs on a shared machine), still noisy; ratios come from one run.
-Rollout overhead = (profiled forward - plain forward) / (environment step + plain forward),
-per decision.
+Rollout overhead = (profiled rollout - plain rollout) / plain rollout, whole CPU time of the
+same seeded episodes: the profiled one includes the profiler's set-up, its folds and building the
+result (``prof.result()``), not only the slower forwards. Also printed: the forward alone, and the
+rest of the profiler's cost (set-up, folds, result) per decision.
 
     python benchmarks/bench_profile.py --episodes 1 --repeats 2
 """
@@ -68,7 +70,7 @@ def timed_rollouts(model, scenario, preset, episodes, seed, profiled: bool, env)
     if profiled:
         with profile(model, sequence="forward", module_rules=MODULE_RULES) as prof:
             stats = run_episodes(policy, scenario, preset, episodes, seed, env=env)
-        prof.result()
+        prof.result()  # the folds and the result are part of what profiling costs
     else:
         stats = run_episodes(policy, scenario, preset, episodes, seed, env=env)
     return CLOCK() - start, policy.seconds, stats
@@ -149,8 +151,8 @@ def main() -> None:
         f"best of {args.repeats}"
     )
     print(
-        f"{'variant':10s} {'model':18s} {'decisions':>9s} {'env ms':>7s} {'fwd ms':>7s} {'prof fwd ms':>11s} "
-        f"{'rollout overhead':>16s} same-actions"
+        f"{'variant':10s} {'model':18s} {'decisions':>9s} {'plain ms':>8s} {'prof ms':>8s} {'fwd ms':>7s} "
+        f"{'prof fwd':>8s} {'fold+':>6s} {'rollout overhead':>16s} same-actions"
     )
     comparisons = []
     for variant in args.variants:
@@ -158,24 +160,27 @@ def main() -> None:
         keys = tuple(model.input_keys)
         env = spikeprof.make_env(args.scenario, args.preset, modalities=keys)
         timed_rollouts(model, args.scenario, args.preset, 1, args.seed, True, env)  # warm-up (imports)
-        env_s, fwd, stats = [], {False: [], True: []}, {}
+        total, fwd, stats = {False: [], True: []}, {False: [], True: []}, {}
         for _ in range(args.repeats):
             for flag in (False, True):
-                total, policy_s, episode_stats = timed_rollouts(
+                total_s, policy_s, episode_stats = timed_rollouts(
                     model, args.scenario, args.preset, args.episodes, args.seed, flag, env
                 )
-                env_s.append(total - policy_s)
+                total[flag].append(total_s)
                 fwd[flag].append(policy_s)
                 stats[flag] = episode_stats
         n = sum(ep.length for ep in stats[False])
-        # The environment does the same work in both runs: use its median; the forward, best of.
-        env_ms = 1e3 * sorted(env_s)[len(env_s) // 2] / n
-        plain_ms, prof_ms = 1e3 * min(fwd[False]) / n, 1e3 * min(fwd[True]) / n
-        overhead = 100 * (prof_ms - plain_ms) / (env_ms + plain_ms)
+        # Best of the repeats (the least disturbed by other jobs), per decision, in ms.
+        best = {flag: min(range(args.repeats), key=total[flag].__getitem__) for flag in (False, True)}
+        plain_ms, prof_ms = (1e3 * total[flag][best[flag]] / n for flag in (False, True))
+        plain_fwd, prof_fwd = (1e3 * fwd[flag][best[flag]] / n for flag in (False, True))
+        # What the profiled run spent outside the policy and beyond the plain run's environment time.
+        rest = (prof_ms - prof_fwd) - (plain_ms - plain_fwd)
+        overhead = 100 * (prof_ms - plain_ms) / plain_ms
         same = "yes" if stats[False] == stats[True] else "NO"
         print(
-            f"{variant:10s} {origin:18s} {n:9d} {env_ms:7.1f} {plain_ms:7.2f} {prof_ms:11.2f} "
-            f"{overhead:15.1f}% {same}"
+            f"{variant:10s} {origin:18s} {n:9d} {plain_ms:8.2f} {prof_ms:8.2f} {plain_fwd:7.2f} "
+            f"{prof_fwd:8.2f} {rest:6.2f} {overhead:15.1f}% {same}"
         )
         observations = collect_observations(model, args.scenario, args.preset, args.seed, env, args.forwards)
         ours = spikeprof_counts(model, observations, args.seed)

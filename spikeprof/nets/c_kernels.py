@@ -15,7 +15,7 @@ SOURCE = r"""
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
-#ifdef __AVX512F__
+#if defined(__AVX512F__) || (defined(__AVX2__) && defined(__FMA__))
 #include <immintrin.h>
 #endif
 
@@ -45,6 +45,49 @@ static inline vec RCP(vec x) {
     vec r = _mm512_rcp14_ps(x);
     return _mm512_mul_ps(r, _mm512_fnmadd_ps(x, r, _mm512_set1_ps(2.0f)));
 }
+#elif defined(__AVX2__) && defined(__FMA__)
+/* AVX2 + FMA (no AVX-512): a vector of L = 16 lanes as two 256-bit halves, the same operations
+   lane by lane as the other two branches (without it gcc leaves the portable structs scalar: the
+   TTSA forward took 4x longer on an AVX2-only EPYC) */
+typedef struct { __m256 lo, hi; } vec;
+typedef vec mask; /* all-ones lanes where true */
+static inline vec LOAD(const float *p) { return (vec){_mm256_loadu_ps(p), _mm256_loadu_ps(p + 8)}; }
+static inline void STORE(float *p, vec a) { _mm256_storeu_ps(p, a.lo); _mm256_storeu_ps(p + 8, a.hi); }
+static inline vec SET1(float x) { return (vec){_mm256_set1_ps(x), _mm256_set1_ps(x)}; }
+#define ZERO() SET1(0.0f)
+#define BOTH(op, a, b) ((vec){op((a).lo, (b).lo), op((a).hi, (b).hi)})
+static inline vec MUL(vec a, vec b) { return BOTH(_mm256_mul_ps, a, b); }
+static inline vec ADD(vec a, vec b) { return BOTH(_mm256_add_ps, a, b); }
+static inline vec SUB(vec a, vec b) { return BOTH(_mm256_sub_ps, a, b); }
+static inline vec DIV(vec a, vec b) { return BOTH(_mm256_div_ps, a, b); }
+static inline vec FMA(vec a, vec b, vec c) {
+    return (vec){_mm256_fmadd_ps(a.lo, b.lo, c.lo), _mm256_fmadd_ps(a.hi, b.hi, c.hi)};
+}
+static inline mask GT(vec a, vec b) {
+    return (mask){_mm256_cmp_ps(a.lo, b.lo, _CMP_GT_OQ), _mm256_cmp_ps(a.hi, b.hi, _CMP_GT_OQ)};
+}
+/* m ? a + b : a (a blend, not a + (b & m): that would turn -0 into +0) */
+static inline vec MASK_ADD(vec a, mask m, vec b) {
+    vec s = ADD(a, b);
+    return (vec){_mm256_blendv_ps(a.lo, s.lo, m.lo), _mm256_blendv_ps(a.hi, s.hi, m.hi)};
+}
+static inline vec MASK_SUB(vec a, mask m, vec b) {
+    vec s = SUB(a, b);
+    return (vec){_mm256_blendv_ps(a.lo, s.lo, m.lo), _mm256_blendv_ps(a.hi, s.hi, m.hi)};
+}
+static inline float HSUM(vec a) {
+    __m256 s = _mm256_add_ps(a.lo, a.hi);
+    __m128 x = _mm_add_ps(_mm256_castps256_ps128(s), _mm256_extractf128_ps(s, 1));
+    x = _mm_add_ps(x, _mm_movehl_ps(x, x));
+    x = _mm_add_ss(x, _mm_shuffle_ps(x, x, 1));
+    return _mm_cvtss_f32(x);
+}
+/* 1 / x: 12-bit estimate and one Newton step (a gradient: float rounding suffices) */
+static inline __m256 rcp8(__m256 x) {
+    __m256 r = _mm256_rcp_ps(x);
+    return _mm256_mul_ps(r, _mm256_fnmadd_ps(x, r, _mm256_set1_ps(2.0f)));
+}
+static inline vec RCP(vec x) { return (vec){rcp8(x.lo), rcp8(x.hi)}; }
 #else /* portable: one lane at a time, the same operations */
 typedef struct { float x[L]; } vec;
 typedef struct { unsigned char x[L]; } mask;

@@ -8,6 +8,12 @@ the source, the compiler's version, the flags and the CPU, so a build is made on
 (about 0.5 s) and a cached ``-march=native`` build never runs on another CPU. ctypes releases
 the GIL during a call, so several threads can run kernels on disjoint batch-heads at once.
 
+The vector code has three branches, picked by the compiler's target: AVX-512 (16 float lanes in
+one register), AVX2 + FMA (two 8-lane halves) and a portable one-lane-at-a-time version; all do
+the same operations lane by lane (tests build each branch with ``build_with`` and compare them
+with the reference). Without the AVX2 branch an AVX2-only CPU ran the portable loops, which gcc
+left scalar: TTSA's forward took 36 ms per sample at the paper preset instead of about 1 ms.
+
 ``ttsa_forward`` runs TTSA's ``BSN(Q K^T) V`` for a block of 16 queries of one batch-head at a
 time, all T steps of it, with the attention map's membrane ``[Nk, 16]`` kept in the core's L1
 cache instead of streaming a ``[B*H, Nq, Nk]`` map through memory several times per step. Bit
@@ -43,6 +49,7 @@ import os
 import platform
 import subprocess
 import tempfile
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -110,14 +117,36 @@ def _cpu_tag() -> str:
     return f"{platform.machine()} {platform.processor()}"
 
 
-def _build(cc: str, target: Path) -> None:
+def _build(cc: str, target: Path, extra_flags: Sequence[str] = ()) -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         src, so = Path(tmp) / "kernel.c", Path(tmp) / "kernel.so"
         src.write_text(SOURCE)
-        command = [cc, *_FLAGS, "-o", str(so), str(src), "-lm"]
+        command = [cc, *_FLAGS, *extra_flags, "-o", str(so), str(src), "-lm"]
         subprocess.run(command, check=True, capture_output=True, timeout=120)
         os.replace(so, target)  # atomic: a concurrent build leaves one whole file
+
+
+def _load(path: Path) -> ctypes.CDLL:
+    loaded = ctypes.CDLL(str(path))
+    i, f, p = ctypes.c_int, ctypes.c_float, ctypes.c_void_p
+    loaded.ttsa_forward.argtypes = [i] * 5 + [p] * 3 + [f, f, f, i, p, p, i, i]
+    loaded.ttsa_backward.argtypes = [i] * 5 + [p] * 4 + [f, f, f, i, f, p, p, p, p, i, i]
+    loaded.rate_encode_u8.argtypes = [i, ctypes.c_long, p, p, p]
+    n = ctypes.c_long
+    loaded.lif_forward.argtypes = [i, i, n] + [p] * 3 + [f] * 3 + [p, p, n, n]
+    loaded.lif_backward.argtypes = [i, i, n] + [p] * 4 + [f] * 4 + [p, n, n]
+    for kernel in ("ttsa_forward", "ttsa_backward", "rate_encode_u8", "lif_forward", "lif_backward"):
+        getattr(loaded, kernel).restype = None
+    return loaded
+
+
+def build_with(extra_flags: Sequence[str], target: Path) -> ctypes.CDLL:
+    """The kernels compiled with ``extra_flags`` after the usual ones (``-mno-avx512f``: the AVX2
+    branch on an AVX-512 CPU) into ``target`` and loaded; for tests of each vector branch.
+    Raises ``OSError`` / ``subprocess.SubprocessError`` where it cannot be built."""
+    _build(os.environ.get("CC", "cc"), target, tuple(extra_flags))
+    return _load(target)
 
 
 def lib() -> ctypes.CDLL | None:
@@ -136,17 +165,7 @@ def lib() -> ctypes.CDLL | None:
         target = cache / f"ttsa-{key}.so"
         if not target.is_file():
             _build(cc, target)
-        loaded = ctypes.CDLL(str(target))
+        _LIB = _load(target)
     except (OSError, subprocess.SubprocessError):
         return None
-    i, f, p = ctypes.c_int, ctypes.c_float, ctypes.c_void_p
-    loaded.ttsa_forward.argtypes = [i] * 5 + [p] * 3 + [f, f, f, i, p, p, i, i]
-    loaded.ttsa_backward.argtypes = [i] * 5 + [p] * 4 + [f, f, f, i, f, p, p, p, p, i, i]
-    loaded.rate_encode_u8.argtypes = [i, ctypes.c_long, p, p, p]
-    n = ctypes.c_long
-    loaded.lif_forward.argtypes = [i, i, n] + [p] * 3 + [f] * 3 + [p, p, n, n]
-    loaded.lif_backward.argtypes = [i, i, n] + [p] * 4 + [f] * 4 + [p, n, n]
-    for kernel in ("ttsa_forward", "ttsa_backward", "rate_encode_u8", "lif_forward", "lif_backward"):
-        getattr(loaded, kernel).restype = None
-    _LIB = loaded
     return _LIB

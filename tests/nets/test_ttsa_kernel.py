@@ -217,3 +217,35 @@ def test_kernels_split_across_threads_give_the_same_numbers(monkeypatch):
     finally:
         torch.set_num_threads(threads)
     assert all(torch.equal(a, b) for a, b in zip(*results, strict=True))
+
+
+# Each vector branch of the C source, built on this machine: AVX-512 where the CPU has it (the
+# default build), AVX2 + FMA, and the portable one-lane-at-a-time code.
+BRANCH_FLAGS = {"avx2": ("-mno-avx512f",), "portable": ("-mno-avx512f", "-mno-avx2", "-mno-fma")}
+
+
+@pytest.fixture(scope="module")
+def branch_libs(tmp_path_factory):
+    import platform
+
+    if platform.machine() not in ("x86_64", "AMD64"):
+        pytest.skip("the vector branches are x86 ones")
+    folder = tmp_path_factory.mktemp("kernels")
+    return {name: native.build_with(flags, folder / f"{name}.so") for name, flags in BRANCH_FLAGS.items()}
+
+
+@pytest.mark.parametrize("branch", sorted(BRANCH_FLAGS))
+def test_every_vector_branch_gives_the_reference_ttsa_output_and_gradients(branch, branch_libs, monkeypatch,
+                                                                          kernel_calls):
+    monkeypatch.setattr(native, "_LIB", branch_libs[branch])
+    monkeypatch.setattr(native, "_TRIED", True)
+    for batch, nq, nk, scale in CASES[:2]:
+        module = _attention(TernaryTemporalAttention, batch, attn_scale=scale)
+        gen = torch.Generator().manual_seed(nq)
+        xq, xkv = torch.randn(5 * batch, nq, 32, generator=gen), torch.randn(5 * batch, nk, 32, generator=gen)
+        ref = _forward_backward(module, xq, xkv, fused=False)
+        got = _forward_backward(module, xq, xkv, fused=True)
+        assert torch.equal(got[0], ref[0])
+        for g, r in zip(got[1:3] + tuple(got[3]), ref[1:3] + tuple(ref[3]), strict=True):
+            torch.testing.assert_close(g, r, rtol=1e-4, atol=1e-5 * r.abs().max().item())
+    assert len(kernel_calls) == 2  # the kernel ran, not the reference path twice
