@@ -46,10 +46,10 @@ _FUSED = True
 neuron calls use these kernels, TTSA's attention map the C kernel of ``ttsa_kernel`` and SSA the
 cheaper product order (both only where no dispatch mode or hook watches); off: the per-step
 reference path everywhere. Same spikes and membranes bit for bit either way (tests), gradients to
-float rounding. Measured on the 2-core machine (shared; ``benchmarks/bench_update.py``, one thread,
-batch 32, glibc told to keep freed memory, ``spikeprof.rl.memory``): a cpu-preset TTSA update
-0.12-0.13 s off, 0.10 s on; the kernels alone were 1.1-1.2x (binary) and 2.6x (ternary) faster
-than the per-step graph (fwd + bwd, paper preset)."""
+float rounding. Measured on the 2-core AVX2 machine, idle (``benchmarks/bench_update.py``, one
+thread, paper preset, batch 32, glibc told to keep freed memory, ``spikeprof.rl.memory``): a TTSA
+update 1.450 s off, 0.571 s on; SSA 1.133 s off, 0.432 s on; a greedy TTSA action 18.6 ms off,
+8.7 ms on."""
 
 
 def fused_enabled() -> bool:
