@@ -145,15 +145,23 @@ class LeakyNeuron(nn.Module):
     fused: bool | None
 
     def _init_state(self, steps_per_call: int, fused: bool | None = None) -> None:
+        if "mem" not in self._buffers:  # ``_set_state`` writes the buffer directly
+            raise TypeError(f"{type(self).__name__} must register the buffer 'mem' before _init_state")
         self.steps_per_call = _check_steps(steps_per_call)
         self.fused = None if fused is None else bool(fused)
         self._last_spk: torch.Tensor | None = None
 
+    def _set_state(self, mem: torch.Tensor, last_spk: torch.Tensor | None) -> None:
+        # nn.Module.__setattr__ re-registers a buffer on every assignment (type checks, hooks): about
+        # 10 us a call, twice per neuron call and per reset. The state is written directly instead.
+        self._buffers["mem"] = mem
+        self.__dict__["_last_spk"] = last_spk
+
     def reset_mem(self) -> torch.Tensor:
         """Forget all state; the next call starts from a zero membrane."""
-        self.mem = _no_state(self.mem.device)
-        self._last_spk = None
-        return self.mem
+        empty = _no_state(self._buffers["mem"].device)
+        self._set_state(empty, None)
+        return empty
 
     def forward(self, input_: torch.Tensor, mem: torch.Tensor | None = None):  # type: ignore[override]
         """``steps_per_call`` time steps: returns ``(spk, mem)``, ``spk`` shaped like ``input_`` and
@@ -164,8 +172,7 @@ class LeakyNeuron(nn.Module):
         first, its reset recomputed from it as snnTorch does.
         """
         if mem is not None:
-            self.mem = mem
-            self._last_spk = self._spikes_of(mem)
+            self._set_state(mem, self._spikes_of(mem))
         steps = self.steps_per_call
         fused = self.fused if self.fused is not None else lif_kernels.fused_enabled()
         if fused and input_.dim():  # a 0-d current (one neuron, one step) takes the per-step path
@@ -182,7 +189,7 @@ class LeakyNeuron(nn.Module):
         else:
             mem0, spk0 = self.mem, self._last_spk.detach()
         spk, mem = self._fused(input_, mem0, spk0, steps)
-        self.mem, self._last_spk = mem, spk[-size:]
+        self._set_state(mem, spk[-size:])
         return spk, mem
 
     def _fused(self, input_, mem0, spk0, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -194,8 +201,7 @@ class LeakyNeuron(nn.Module):
         else:
             new_mem = self._integrate(input_)
         spk = self._fire(new_mem)
-        self.mem = new_mem
-        self._last_spk = spk
+        self._set_state(new_mem, spk)
         return spk, new_mem
 
     def _integrate(self, input_: torch.Tensor) -> torch.Tensor:
