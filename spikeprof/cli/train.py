@@ -13,7 +13,6 @@ from spikeprof.errors import SpikeprofError, check_seed
 from spikeprof.rl.config import DQN_PRESETS, DQNConfig
 
 POLICIES = ("greedy", "idle", "random")
-EPISODE_COLUMNS = ("episode", "seed", "return", "length", "crashed", "crashes", "mean_speed")
 
 
 def register(app: typer.Typer) -> None:
@@ -127,7 +126,9 @@ def evaluate(
                    f"({summary['crash_per_step']:.4f}/step), "
                    f"speed {summary['speed_mean']:.2f} m/s, length {summary['length_mean']:.1f}")
         if out is not None:
-            _write_rows(out, rows)
+            from spikeprof.files import atomic_write_text
+
+            atomic_write_text(out, rollout.episodes_csv(stats))
             typer.echo(f"wrote {out}")
 
 
@@ -136,10 +137,3 @@ def _print_episodes(rows: list[dict]) -> None:
     for r in rows:
         typer.echo(f"{r['episode']:>7}  {r['seed']:>4}  {r['return']:>8.3f}  {r['length']:>6}  "
                    f"{int(r['crashed']):>7}  {r['mean_speed']:>10.2f}")
-
-
-def _write_rows(path: Path, rows: list[dict]) -> None:
-    from spikeprof.files import atomic_write_text, csv_text
-
-    # crashed as 0/1, as in train.csv (csv_text would write a bool as true/false).
-    atomic_write_text(path, csv_text(({**r, "crashed": int(r["crashed"])} for r in rows), EPISODE_COLUMNS))

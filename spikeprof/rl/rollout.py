@@ -45,6 +45,17 @@ class EpisodeStats:
         return row
 
 
+EPISODE_COLUMNS = ("episode", "seed", "return", "length", "crashed", "crashes", "mean_speed")
+"""Columns of an episodes CSV (``evaluate --out``, a sweep trial's ``evaluate.csv``)."""
+
+
+def episodes_csv(stats: Iterable[EpisodeStats]) -> str:
+    """The episodes as CSV text, one row each, ``crashed`` as 0/1 (as in ``train.csv``)."""
+    from spikeprof.files import csv_text
+
+    return csv_text(({**s.as_row(), "crashed": int(s.crashed)} for s in stats), EPISODE_COLUMNS)
+
+
 def summarize(stats: Iterable[EpisodeStats]) -> dict[str, float]:
     """Mean and spread over episodes.
 

@@ -37,14 +37,13 @@ from pathlib import Path
 from typing import Any
 
 from spikeprof.errors import SpikeprofError
-from spikeprof.files import atomic_write_text, csv_text, json_text
+from spikeprof.files import atomic_write_text, json_text
 from spikeprof.sweep.grid import SweepSpec, Trial
 
 TRIAL_JSON = "trial.json"
 EVALUATE_CSV = "evaluate.csv"
 PROFILE = "profile"
 #: ``evaluate.csv``: the columns ``spikeprof evaluate --out`` writes (crashed as 0/1).
-EVALUATE_COLUMNS = ("episode", "seed", "return", "length", "crashed", "crashes", "mean_speed")
 PHASES = ("train", "evaluate", "profile")
 FAIL_VARIABLE = "SPIKEPROF_SWEEP_FAIL"
 
@@ -182,8 +181,7 @@ def _evaluate(spec: SweepSpec, trial: Trial, folder: Path, cpus: int) -> bool:
     model, info = checkpoint.load(folder / "model.pt", map_location="cpu")
     agent = rollout.greedy_policy(model, "cpu", seed=spec.episode_seed)
     stats = rollout.run_episodes(agent, spec.scenario, info["preset"], spec.episodes, spec.episode_seed)
-    rows = [{**s.as_row(), "crashed": int(s.crashed)} for s in stats]
-    atomic_write_text(folder / EVALUATE_CSV, csv_text(rows, EVALUATE_COLUMNS))
+    atomic_write_text(folder / EVALUATE_CSV, rollout.episodes_csv(stats))
     return True
 
 
