@@ -41,11 +41,13 @@ def _jitter(i: int, n: int) -> float:
     return 0.0 if n < 2 else -0.15 + 0.3 * i / (n - 1)
 
 
-def _title(tables: SweepTables) -> str:
+SEED_LEGEND = "dots: seeds; bars: mean and 95 % bootstrap CI over seeds"
+
+
+def _title(tables: SweepTables, legend: str = SEED_LEGEND) -> str:
     spec = tables.spec
     return (f"{spec.scenario}, {spec.preset} preset, {spec.dqn.total_timesteps} training steps, "
-            f"{spec.episodes} greedy episodes per trial\n"
-            "dots: seeds; bars: mean and 95 % bootstrap CI over seeds")
+            f"{spec.episodes} greedy episodes per trial\n{legend}")
 
 
 def _no_data(fig: Any, target: Target, title: str, what: str) -> None:
@@ -102,9 +104,10 @@ def plot_density_per_layer(target: Target, tables: SweepTables) -> None:
         ax.invert_yaxis()
         ax.set_xlabel("spike density (%)")
         n = max(r["n"] for r in rows)
-        ax.set_title(f"{variant} (n={n} seeds)", fontsize=9)
+        ax.set_title(f"{variant} (n={n} seed{'' if n == 1 else 's'})", fontsize=9)
         ax.grid(axis="x", alpha=0.3)
-    fig.suptitle(_title(tables), fontsize=9)
+    legend = "bars: mean spike density over seeds; whiskers: 95 % bootstrap CI"
+    fig.suptitle(_title(tables, legend), fontsize=9)
     fig.tight_layout()
     save_png(fig, target)
 
