@@ -124,3 +124,24 @@ def seed_encoders(model: nn.Module, seed: int | None) -> int:
             module.seed(seed)
             count += 1
     return count
+
+
+def generator_states(model: nn.Module) -> list[torch.Tensor]:
+    """The private generators' states of ``model``'s rate encoders, in module order (see
+    :func:`seed_encoders`; an encoder on the global RNG has none to give and raises ValueError)."""
+    states = []
+    for module in model.modules():
+        if isinstance(module, BernoulliRateEncoder):
+            if module.generator is None:
+                raise ValueError("an encoder draws from the global torch RNG")
+            states.append(module.generator.get_state())
+    return states
+
+
+def set_generator_states(model: nn.Module, states: list[torch.Tensor]) -> None:
+    """Put back :func:`generator_states` (the encoders must already have private generators)."""
+    mine = [m for m in model.modules() if isinstance(m, BernoulliRateEncoder)]
+    if len(mine) != len(states) or any(m.generator is None for m in mine):
+        raise ValueError(f"{len(states)} encoder states for {len(mine)} seeded encoders")
+    for module, state in zip(mine, states, strict=True):
+        module.generator.set_state(state)

@@ -13,10 +13,13 @@ Hyperparameters: :mod:`spikeprof.rl.config`; the run folder: :mod:`spikeprof.rl.
 checkpoints and ``--resume``: :mod:`spikeprof.rl.snapshot`.
 
 Speed (the ``cpu`` preset): the environments run in worker processes (gymnasium's
-``AsyncVectorEnv``, :mod:`spikeprof.rl.vector_env`); the learner sends the actions, does its
-gradient updates while the workers simulate and render, then collects the results, so simulation
-and learning overlap on the two cores. Results do not depend on timing: the same seed gives the
-same run.
+``AsyncVectorEnv``, :mod:`spikeprof.rl.vector_env`) and simulation overlaps learning on the two
+cores. The actions of step t+1 come from ``learner.actor``, a copy of the online net taken before
+step t's updates, so a thread (:func:`step_and_act`) can collect step t, act and send step t+1
+while the learner still updates: without it the workers idled through every update (a
+cpu-preset TTSA update takes ~110 ms, a step ~30 ms). This one-step policy lag is the only
+difference from the textbook loop. Results do not depend on timing: the same seed gives the same
+run, with worker processes or without.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import contextlib
 import os
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -136,30 +140,47 @@ def train(spec: RunSpec, out: Path, *, resume: bool = False, device: str = "auto
     log = bar.log  # log lines above the bar
 
     last_eval = None
+    # The actions of step t+1 are chosen by ``learner.actor``, the online net as it was before step
+    # t's updates, so the workers can simulate step t+1 while the learner still updates (the actor
+    # thread waits for step t, acts and sends step t+1). The same seed gives the same run.
+    actor_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="actor") if cfg.async_envs else None
+    in_flight = False  # a step sent to the workers and not collected
     try:
         obs, _ = envs.reset(seed=reset_seeds(spec.seed, state.step, cfg.num_envs))
+        learner.sync_actor(state.counters.updates)
+        actions = act(learner, obs, cfg.epsilon(state.step), cfg.num_envs)
         state.rate_clock = state.last_flush = time.perf_counter()
         with StopFlag() as stop:
             bar.start(cfg.total_timesteps, state.step, cfg.epsilon(state.step))
             while state.step < cfg.total_timesteps:
                 if stop.requested:
+                    if in_flight:
+                        envs.step_wait()
+                        in_flight = False
                     save_checkpoint(out, spec, learner, state)
                     raise Interrupted(state.step, out)
                 epsilon = cfg.epsilon(state.step)
-                actions = act(learner, obs, epsilon, cfg.num_envs)
+                next_step = state.step + cfg.num_envs
+                more = next_step < cfg.total_timesteps
 
-                # Learn while the workers simulate: the updates use transitions up to the last step.
-                if cfg.async_envs:
-                    envs.step_async(actions)
-                learn(learner, state, cfg)
-                if cfg.async_envs:
-                    next_obs, rewards, terminated, truncated, infos = envs.step_wait()
+                if actor_thread is not None:
+                    if not in_flight:
+                        envs.step_async(actions)
+                    pending = actor_thread.submit(step_and_act, envs, learner, cfg, next_step, more)
+                    learn(learner, state, cfg)  # while the workers simulate step t (and then t+1)
+                    (next_obs, rewards, terminated, truncated, infos), next_actions = join(pending)
+                    in_flight = more
                 else:
+                    learn(learner, state, cfg)
                     next_obs, rewards, terminated, truncated, infos = envs.step(actions)
+                    next_actions = None
+                    if more:
+                        next_actions = act(learner, next_obs, cfg.epsilon(next_step), cfg.num_envs)
+                learner.sync_actor(state.counters.updates)  # step t+2's actions see step t's updates
 
                 done = terminated | truncated
                 learner.rb.add(obs, final_observations(next_obs, infos, done), actions, rewards, terminated)
-                obs = next_obs
+                obs, actions = next_obs, next_actions
                 now = record_step(state, rewards, done, infos, epsilon)
 
                 if _crossed(state.step, cfg.num_envs, cfg.eval_every):
@@ -176,6 +197,11 @@ def train(spec: RunSpec, out: Path, *, resume: bool = False, device: str = "auto
             save_checkpoint(out, spec, learner, state)
     finally:
         bar.stop()
+        if actor_thread is not None:
+            actor_thread.shutdown(wait=True)  # the thread must be done with the envs before they close
+        if in_flight:
+            with contextlib.suppress(Exception):
+                envs.step_wait()
         envs.close()
         eval_env.close()
     c = state.counters
@@ -184,8 +210,25 @@ def train(spec: RunSpec, out: Path, *, resume: bool = False, device: str = "auto
     return last_eval
 
 
+def step_and_act(envs: Any, learner: Learner, cfg: DQNConfig, next_step: int,
+                 more: bool) -> tuple[tuple, np.ndarray | None]:
+    """The actor thread's part of a step: collect the workers' results, and unless the run ends choose
+    the next actions (``learner.actor``, epsilon at ``next_step``) and send them to the workers."""
+    result = envs.step_wait()
+    if not more:
+        return result, None
+    actions = act(learner, result[0], cfg.epsilon(next_step), cfg.num_envs)
+    envs.step_async(actions)
+    return result, actions
+
+
+def join(pending: Future) -> Any:
+    """The learner waits for the actor thread's step (a function of its own so benchmarks can time it)."""
+    return pending.result()
+
+
 def act(learner: Learner, obs: dict[str, np.ndarray], epsilon: float, num_envs: int) -> np.ndarray:
-    """Epsilon-greedy actions, one per environment.
+    """Epsilon-greedy actions of ``learner.actor``, one per environment.
 
     Both exploration draws are made every step, whatever epsilon is, so the stream (and with it
     the run) depends only on the seed; the network runs only when some environment exploits.
@@ -194,11 +237,8 @@ def act(learner: Learner, obs: dict[str, np.ndarray], epsilon: float, num_envs: 
     actions = learner.rng.integers(0, NUM_ACTIONS, num_envs)
     if explore.all():
         return actions
-    q_net = learner.q_net
-    q_net.eval()  # BatchNorm: use running statistics, do not update them from 1-2 samples
     with torch.no_grad():
-        q = q_net({k: torch.from_numpy(obs[k]).to(learner.device) for k in learner.keys})
-    q_net.train()
+        q = learner.actor({k: torch.from_numpy(obs[k]).to(learner.device) for k in learner.keys})
     return np.where(explore, actions, q.argmax(dim=1).cpu().numpy())
 
 
@@ -303,3 +343,6 @@ def _setup_process(cfg: DQNConfig, torch_threads: int | None) -> None:
         torch_threads = max(1, (os.cpu_count() or 1) - workers)
     torch.set_num_threads(torch_threads)
     keep_freed_memory()  # the updates' big tensors reuse freed memory instead of fresh pages
+    from spikeprof.nets.encoding import native_rng_ok
+
+    native_rng_ok()  # build / load the C kernels now, not in two threads at once

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import copy
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -14,6 +15,7 @@ import torch
 from torch import nn
 
 from spikeprof import nets
+from spikeprof.nets.encoding import seed_encoders
 from spikeprof.rl.replay import ReplayBuffer
 from spikeprof.rl.run_folder import RunSpec
 
@@ -39,6 +41,17 @@ class Learner:
     rng: np.random.Generator  # exploration draws
     device: torch.device
     keys: tuple[str, ...]  # the observations the network reads
+    # Picks the actions: a copy of q_net as it was before the current step's updates (eval mode;
+    # its rate encoders draw from their own generator, so the actor thread and the updates never
+    # share a random stream).
+    actor: nn.Module
+    actor_updates: int | None = None  # q_net's update count when actor was copied from it
+
+    def sync_actor(self, updates: int) -> None:
+        """Copy q_net's weights into the actor if q_net changed (``updates``) since the last copy."""
+        if updates != self.actor_updates:
+            self.actor.load_state_dict(self.q_net.state_dict())
+            self.actor_updates = updates
 
     @classmethod
     def create(cls, spec: RunSpec, obs_space: Any, device: torch.device) -> Learner:
@@ -49,8 +62,10 @@ class Learner:
         # foreach: the per-parameter loop's numbers bit for bit; a step 2.1 ms, not 2.8 (cpu-preset TTSA).
         optimizer = torch.optim.Adam(q_net.parameters(), lr=spec.dqn.learning_rate, foreach=True)
         rb = ReplayBuffer(spec.dqn.buffer_size, obs_space, seed=spec.seed)
+        actor = copy.deepcopy(q_net).eval()
+        seed_encoders(actor, spec.seed)
         return cls(q_net, target_net, optimizer, rb, np.random.default_rng(spec.seed), device,
-                   tuple(nets.INPUT_KEYS[spec.variant]))
+                   tuple(nets.INPUT_KEYS[spec.variant]), actor)
 
 
 @dataclass

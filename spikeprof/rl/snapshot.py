@@ -19,6 +19,7 @@ import torch
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.files import atomic_write
+from spikeprof.nets.encoding import generator_states, set_generator_states
 from spikeprof.rl import checkpoint
 from spikeprof.rl.loop_state import Counters
 
@@ -40,7 +41,8 @@ def write(out: Path, spec: RunSpec, learner: Learner, counters: Counters, wall: 
     state = {"q_net": learner.q_net.state_dict(), "target_net": learner.target_net.state_dict(),
              "optimizer": learner.optimizer.state_dict(), "step": step, "episode": counters.episode,
              "updates": counters.updates, "numpy_rng": json.dumps(learner.rng.bit_generator.state),
-             "torch_rng": torch.get_rng_state(), "wall_s": wall()}
+             "torch_rng": torch.get_rng_state(), "actor_rng": generator_states(learner.actor),
+             "wall_s": wall()}
     atomic_write(out / "trainer_state.pt", lambda handle: torch.save(state, handle))
 
 
@@ -68,5 +70,10 @@ def read(out: Path, learner: Learner, total_timesteps: int) -> Counters:
         raise SpikeprofError(f"the run in {out} is complete ({counters.step} of {total_timesteps} steps)")
     learner.rng.bit_generator.state = json.loads(state["numpy_rng"])
     torch.set_rng_state(state["torch_rng"])
+    if "actor_rng" in state:  # snapshots before the actor thread have none: its encoders start afresh
+        try:
+            set_generator_states(learner.actor, list(state["actor_rng"]))
+        except (ValueError, RuntimeError) as exc:
+            raise SpikeprofError(f"cannot resume from {out}: actor_rng: {exc}") from None
     (out / "checkpoints").mkdir(exist_ok=True)
     return counters

@@ -30,6 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 from spikeprof.errors import SpikeprofError, check_choice, check_seed
+from spikeprof.sim import neighbours
 from spikeprof.sim.lidar_raster import LidarGeometry, lidar_image
 from spikeprof.sim.presets import PRESETS, SCENARIOS, Preset, get_preset
 
@@ -211,6 +212,7 @@ def make_env(
     config = sim.env_config()
     config["observation"] = {"type": "TupleObservation", "observation_configs": observation_configs}
     # "action" is left to the environment's default: DiscreteMetaAction (roundabout: speeds 0/8/16).
+    neighbours.install()  # the same leaders and followers, found 3x faster (highway)
     env = _env_class(sim.env_id)(config=config)
     return MultiModalObservation(
         env, scenario, settings, modalities, seed=seed

@@ -106,6 +106,35 @@ def test_ctrl_c_checkpoints_and_resume_continues_step_count_and_epsilon(tmp_path
     assert again.exit_code == 2 and "complete" in again.output
 
 
+def _short_spiking_run(out: Path, async_envs: bool) -> dict:
+    spec = run_folder.prepare_run(out, variant="ttsa", scenario="highway", preset="cpu", seed=2, resume=False,
+                                  force=False, total_timesteps=60, learning_starts=20, train_frequency=2,
+                                  eval_every=40, eval_episodes=1, checkpoint_every=1000, num_envs=2,
+                                  async_envs=async_envs, batch_size=4)
+    # One torch thread in both (the default gives the in-process run the workers' cores, and a
+    # float sum split over 2 threads rounds differently).
+    dqn.train(spec, out, device="cpu", quiet=True, torch_threads=1, log=lambda _: None)
+    timing = {"steps_per_s", "wall_s", "eval_s"}
+    return {"train": [{k: v for k, v in r.items() if k not in timing} for r in rows(out / "train.csv")],
+            "eval": [{k: v for k, v in r.items() if k not in timing} for r in rows(out / "eval.csv")],
+            "state": torch.load(out / "trainer_state.pt", weights_only=True)}
+
+
+def test_worker_processes_with_the_actor_thread_give_the_same_run_as_in_process_envs(tmp_path) -> None:
+    # The actor thread acts while the learner updates; the run must not depend on it (nor on timing).
+    threaded = _short_spiking_run(tmp_path / "workers", async_envs=True)
+    inline = _short_spiking_run(tmp_path / "inline", async_envs=False)
+    assert threaded["train"] and threaded["train"] == inline["train"]
+    assert [r["step"] for r in threaded["eval"]] == ["40", "60"] and threaded["eval"] == inline["eval"]
+    a, b = threaded["state"], inline["state"]
+    assert a["updates"] == b["updates"] == (60 - 20) // 2
+    for name, tensor in a["q_net"].items():
+        assert torch.equal(tensor, b["q_net"][name]), name
+    assert len(a["actor_rng"]) == 1 and all(torch.equal(x, y) for x, y in zip(a["actor_rng"], b["actor_rng"],
+                                                                               strict=True))
+    assert torch.equal(a["torch_rng"], b["torch_rng"]) and a["numpy_rng"] == b["numpy_rng"]
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
