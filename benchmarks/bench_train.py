@@ -197,10 +197,12 @@ def instrument(clock: Clock, worker_seconds: dict[str, float]):
     from spikeprof.rl import dqn, replay
 
     saved = {name: getattr(dqn, name) for name in ("act", "update_step", "batch_to_torch", "evaluate",
-                                                    "save_checkpoint", "record_step", "make_vector_env")}
+                                                    "save_checkpoint", "record_step", "make_vector_env",
+                                                    "join")}
     saved_rb = {name: getattr(replay.ReplayBuffer, name) for name in ("sample", "add")}
     labels = {"act": "greedy actions", "update_step": "updates", "batch_to_torch": "replay sample + copy",
-              "evaluate": "evaluations", "save_checkpoint": "checkpoints", "record_step": "logging"}
+              "evaluate": "evaluations", "save_checkpoint": "checkpoints", "record_step": "logging",
+              "join": "waiting for the actor thread"}
     for name, label in labels.items():
         setattr(dqn, name, clock.wrap(label, saved[name]))
     replay.ReplayBuffer.sample = clock.wrap("replay sample + copy", saved_rb["sample"])
@@ -215,7 +217,7 @@ def instrument(clock: Clock, worker_seconds: dict[str, float]):
         last = {}
 
         def step_wait(*args):
-            result = clock.wrap("waiting for env workers", wait)(*args)
+            result = clock.wrap("waiting for env workers", wait)(*args)  # in the actor thread
             infos = result[4]
             if "bench_s" in infos:
                 for i, times in enumerate(infos["bench_s"]):
@@ -269,15 +271,26 @@ def report_run(run: dict) -> None:
     print(f"wall time {wall:.0f} s = {wall / 60:.1f} min for {run['steps']} steps, {updates} updates "
           f"(shared machine: an upper bound on a run alone)")
     print("learner process                      s   % wall   calls   ms/call")
-    # "updates" is inside learn, "replay sample + copy" both the sampling and batch_to_torch
-    parts = ["greedy actions", "updates", "replay sample + copy", "replay add",
-             "waiting for env workers", "evaluations", "checkpoints", "logging"]
+    # "updates" is inside learn, "replay sample + copy" both the sampling and batch_to_torch. With
+    # worker processes the greedy actions and the wait for the workers happen in the actor thread,
+    # alongside the learner's updates; the learner itself waits only for that thread.
+    learner_parts = ["updates", "replay sample + copy", "replay add", "waiting for the actor thread",
+                     "evaluations", "checkpoints", "logging"]
+    actor_parts = ["greedy actions", "waiting for env workers"]
+    threaded = clock.calls.get("waiting for the actor thread", 0) > 0
+    if not threaded:
+        learner_parts = actor_parts + learner_parts[:3] + learner_parts[4:]
     accounted = 0.0
-    for part in parts:
+    for part in learner_parts:
         s, n = clock.seconds.get(part, 0.0), clock.calls.get(part, 0)
         accounted += s
         print(f"  {part:<28} {s:7.1f} {100 * s / wall:7.1f} {n:7d} {1e3 * s / max(n, 1):9.2f}")
     print(f"  {'other (loop, start-up)':<28} {wall - accounted:7.1f} {100 * (wall - accounted) / wall:7.1f}")
+    if threaded:
+        print("actor thread (in parallel with the learner's updates)")
+        for part in actor_parts:
+            s, n = clock.seconds.get(part, 0.0), clock.calls.get(part, 0)
+            print(f"  {part:<28} {s:7.1f} {100 * s / wall:7.1f} {n:7d} {1e3 * s / max(n, 1):9.2f}")
     print("env workers (CPU s, summed over workers, in parallel with the learner)")
     for part in WORKER_PARTS:
         s = run["workers"].get(part, 0.0)

@@ -30,7 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 from spikeprof.errors import SpikeprofError, check_choice, check_seed
-from spikeprof.sim import neighbours
+from spikeprof.sim import neighbours, scalar_clip
 from spikeprof.sim.lidar_raster import LidarGeometry, lidar_image
 from spikeprof.sim.presets import PRESETS, SCENARIOS, Preset, get_preset
 
@@ -212,7 +212,9 @@ def make_env(
     config = sim.env_config()
     config["observation"] = {"type": "TupleObservation", "observation_configs": observation_configs}
     # "action" is left to the environment's default: DiscreteMetaAction (roundabout: speeds 0/8/16).
-    neighbours.install()  # the same leaders and followers, found 3x faster (highway)
+    # Exact speed-ups of highway-env's simulation (the same episodes, bit for bit; see the modules).
+    neighbours.install()
+    scalar_clip.install()
     env = _env_class(sim.env_id)(config=config)
     return MultiModalObservation(
         env, scenario, settings, modalities, seed=seed

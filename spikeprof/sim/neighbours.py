@@ -17,7 +17,7 @@ whatever rounding numpy's 2-vector ``dot`` uses on the machine. Covered case: a
 sine lanes) calls the original.
 
 :func:`install` patches ``highway_env.road.road.Road`` (``spikeprof.sim.envs.make_env`` calls it);
-``SPIKEPROF_FAST_NEIGHBOURS=0`` leaves highway-env untouched.
+``SPIKEPROF_FAST_SIM=0`` leaves highway-env untouched.
 """
 
 from __future__ import annotations
@@ -100,9 +100,9 @@ def _landmark_class() -> type:
 
 
 def install() -> None:
-    """Make ``Road.neighbour_vehicles`` the fast search (once; no-op with SPIKEPROF_FAST_NEIGHBOURS=0)."""
+    """Make ``Road.neighbour_vehicles`` the fast search (once; no-op with SPIKEPROF_FAST_SIM=0)."""
     global _original
-    if _original is not None or os.environ.get("SPIKEPROF_FAST_NEIGHBOURS", "1") == "0":
+    if _original is not None or os.environ.get("SPIKEPROF_FAST_SIM", "1") == "0":
         return
     from highway_env.road.road import Road
 

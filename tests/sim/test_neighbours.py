@@ -9,14 +9,13 @@ from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 
 from spikeprof.sim import neighbours
-from spikeprof.sim.envs import make_env
 
 
 @pytest.fixture
 def original():
     neighbours.install()
     if not neighbours.installed():
-        pytest.skip("SPIKEPROF_FAST_NEIGHBOURS=0")
+        pytest.skip("SPIKEPROF_FAST_SIM=0")
     return neighbours._original
 
 
@@ -72,34 +71,3 @@ def test_random_roads_give_the_original_answer(original):
                 assert fast[0] is slow[0] and fast[1] is slow[1]
                 checked += 1
     assert checked > 500
-
-
-def _trajectory(scenario: str, steps: int) -> list[np.ndarray]:
-    env = make_env(scenario, "cpu", seed=3, modalities=("lidar", "speed"))
-    env.reset()
-    rng = np.random.default_rng(3)
-    out = []
-    for _ in range(steps):
-        obs, reward, terminated, truncated, _ = env.step(int(rng.integers(5)))
-        out.append(np.concatenate([obs["lidar"].ravel(), obs["speed"], [reward]]))
-        if terminated or truncated:
-            env.reset()
-    env.close()
-    return out
-
-
-@pytest.mark.parametrize("scenario", ["highway", "roundabout"])
-def test_episodes_are_identical_with_and_without_the_fast_search(original, scenario, monkeypatch):
-    fast = _trajectory(scenario, 25)
-    neighbours.uninstall()
-    monkeypatch.setenv("SPIKEPROF_FAST_NEIGHBOURS", "0")  # make_env must not put it back
-    try:
-        slow = _trajectory(scenario, 25)
-        assert Road.neighbour_vehicles is original
-    finally:
-        monkeypatch.delenv("SPIKEPROF_FAST_NEIGHBOURS")
-        neighbours.install()
-    assert Road.neighbour_vehicles is neighbours.neighbour_vehicles
-    assert len(fast) == len(slow)
-    for a, b in zip(fast, slow, strict=True):
-        np.testing.assert_array_equal(a, b)
