@@ -7,8 +7,10 @@ the observation the episode ended on comes back in ``infos["final_obs"]``
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import multiprocessing
+import os
 import signal
 from collections.abc import Mapping
 from typing import Any
@@ -16,13 +18,22 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+# Scheduling priority of the env workers below the learner's (``os.nice`` increment). The learner's
+# updates are a run's critical path: sharing 2 cores with the learner at equal priority, the workers
+# stretched a cpu-preset TTSA update from ~100 to ~130 ms. Niced, they still get every cycle the
+# learner leaves (the scheduler wastes none), only not the learner's. No effect with idle cores.
+WORKER_NICE = 10
+
 
 def _worker_env(scenario: str, preset: str, modalities: tuple[str, ...]) -> Any:
-    """Make one environment; in a worker process, leave Ctrl-C to the learner (it checkpoints)."""
+    """Make one environment; in a worker process, leave Ctrl-C to the learner (it checkpoints) and
+    step back in priority (``WORKER_NICE``)."""
     from spikeprof.sim.envs import make_env
 
     if multiprocessing.parent_process() is not None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        with contextlib.suppress(OSError, AttributeError):  # not permitted, or no os.nice (Windows)
+            os.nice(WORKER_NICE)
     return make_env(scenario, preset, modalities=modalities)
 
 

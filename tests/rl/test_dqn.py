@@ -189,3 +189,16 @@ def test_reset_seeds_differ_between_start_and_resume() -> None:
     seeds = vector_env.reset_seeds
     assert seeds(0, 0, 2) == seeds(0, 0, 2)
     assert len(set(seeds(0, 0, 2) + seeds(0, 5000, 2) + seeds(1, 0, 2))) == 6
+
+
+def test_env_workers_run_at_a_lower_priority_than_the_learner() -> None:
+    import os
+
+    envs = vector_env.make_vector_env("highway", "cpu", ("speed",), 2, asynchronous=True)
+    try:
+        envs.reset(seed=0)  # the workers have built their environments
+        mine = os.getpriority(os.PRIO_PROCESS, 0)
+        workers = [os.getpriority(os.PRIO_PROCESS, p.pid) for p in envs.processes]
+    finally:
+        envs.close()
+    assert workers == [min(mine + vector_env.WORKER_NICE, 19)] * 2
