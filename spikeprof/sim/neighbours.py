@@ -3,18 +3,17 @@
 highway-env finds a vehicle's leader and follower by projecting *every* vehicle onto the lane
 (``lane.local_coordinates`` and ``lane.on_lane``, two small numpy calls each). Its IDM / MOBIL
 drivers ask about 130 times per policy step, so at the ``cpu`` preset (21 vehicles) this search
-alone took 10.5 of the 31 ms of a highway step (measured with ``benchmarks/bench_train.py``'s
-env timing; a third of all simulation time in a training run).
+alone took 10.5 of the 31 ms of a highway step (timed call by call over 200 random-action steps).
 
-:func:`neighbour_vehicles` projects all vehicles in one vectorised pass and uses it only to
-*prune*: a vehicle whose approximate coordinates leave no doubt (off the lane, or clearly not the
-nearest one ahead or behind, by more than a rounding bound) is dropped; every vehicle still in
-doubt is decided with the original ``lane.local_coordinates`` / ``lane.on_lane`` calls, in the
-original order and with the original comparisons (ties included). So the result is the original's
-whatever rounding numpy's 2-vector ``dot`` uses on the machine. Covered case: a
+:func:`neighbour_vehicles` projects all vehicles in one cheap pass of Python float arithmetic and
+uses it only to *prune*: a vehicle whose approximate coordinates leave no doubt (off the lane, or
+clearly not the nearest one ahead or behind, by more than a rounding bound) is dropped; every
+vehicle still in doubt is decided with the original ``lane.local_coordinates`` / ``lane.on_lane``
+calls, in the original order and with the original comparisons (ties included). So the result is
+the original's whatever rounding numpy's 2-vector ``dot`` uses on the machine. Covered case: a
 :class:`~highway_env.road.lane.StraightLane` (the class itself, not a subclass) without
 ``neighbour_vehicles_connected_lanes`` (highway); anything else (the roundabout's circular and
-sine lanes) calls the original.
+sine lanes) calls the original. One call: 78 -> 28 us (``timeit``, a cpu-preset highway road).
 
 :func:`install` patches ``highway_env.road.road.Road`` (``spikeprof.sim.envs.make_env`` calls it);
 ``SPIKEPROF_FAST_SIM=0`` leaves highway-env untouched.
@@ -46,7 +45,8 @@ def neighbour_vehicles(road: Any, vehicle: Any, lane_index: Any = None) -> tuple
         return None, None
     lane = road.network.get_lane(lane_index)
     if type(lane) is not StraightLane or road.neighbour_vehicles_connected_lanes:
-        return _original(road, vehicle, lane_index)
+        original = _original if _original is not None else type(road).neighbour_vehicles
+        return original(road, vehicle, lane_index)
     s = lane.local_coordinates(vehicle.position)[0]
 
     # Approximate coordinates in Python floats (for ~20 vehicles cheaper than numpy arrays).
