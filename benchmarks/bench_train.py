@@ -13,11 +13,12 @@ For each variant it measures, in one process one after the other (so the figures
 
 ``--full`` runs one real cpu-preset training run of ``--variant`` (default ttsa; 2e4 steps, the
 preset's evaluations and checkpoints) alone and prints its wall time and where it went: in the
-learner process the greedy actions, the updates, replay sampling and copying, waiting for the
-env workers, evaluations and checkpoints; in the workers (CPU seconds, in parallel with the
-learner) highway-env's simulation, its LiDAR trace, the BEV render and the LiDAR raster. Then
-both the trained model and the shipped ``models/<variant>-highway.pt`` are evaluated as the
-model card does (20 greedy episodes, seeds 0-19) and compared. It takes 10-20 minutes.
+learner the updates, replay sampling and copying, waiting for the actor thread, evaluations and
+checkpoints; in the actor thread (alongside the updates) the greedy actions and the wait for the
+env workers; in the workers (CPU seconds, in parallel with the learner) highway-env's
+simulation, its LiDAR trace, the BEV render and the LiDAR raster. Then both the trained model and
+the shipped ``models/<variant>-highway.pt`` are evaluated as the model card does (20 greedy
+episodes, seeds 0-19) and compared. It takes about 10 minutes.
 
 Usage: ``python benchmarks/bench_train.py [--variants ann ssa ttsa] [--steps 200] [--loop 400]``,
 ``python benchmarks/bench_train.py --full [--variant ttsa]``. The machine is shared: figures vary

@@ -39,7 +39,8 @@ class DQNConfig:
     learning_starts: int = _hyper(1000, "Env steps of warm-up before the first update")
     train_frequency: int = _hyper(1, "Env steps per gradient update")
     num_envs: int = _hyper(1, "Parallel training environments")
-    async_envs: bool = _hyper(True, "Environments in worker processes (simulation overlaps learning)")
+    async_envs: bool = _hyper(
+        True, "Environments in worker processes (simulation overlaps learning; the same run as without)")
     eval_every: int = _hyper(5000, "Env steps between greedy evaluations")
     eval_episodes: int = _hyper(20, "Episodes per evaluation (paper: 20 test scenarios)")
     eval_seed: int = _hyper(0, "Evaluation episode j resets with eval-seed + j: the same scenarios each time")
