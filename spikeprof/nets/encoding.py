@@ -113,35 +113,35 @@ def native_rng_ok() -> bool:
     return _RNG_OK and native.usable()
 
 
+def encoders(model: nn.Module) -> list[BernoulliRateEncoder]:
+    """The rate encoders inside ``model``, in module order (none for a non-spiking model)."""
+    return [m for m in model.modules() if isinstance(m, BernoulliRateEncoder)]
+
+
 def seed_encoders(model: nn.Module, seed: int | None) -> int:
     """Seed every rate encoder inside ``model`` (see ``BernoulliRateEncoder.seed``); return how many.
 
     A no-op (returns 0) for non-spiking models, so callers need not check the variant.
     """
-    count = 0
-    for module in model.modules():
-        if isinstance(module, BernoulliRateEncoder):
-            module.seed(seed)
-            count += 1
-    return count
+    found = encoders(model)
+    for module in found:
+        module.seed(seed)
+    return len(found)
 
 
 def generator_states(model: nn.Module) -> list[torch.Tensor]:
     """The private generators' states of ``model``'s rate encoders, in module order (see
     :func:`seed_encoders`; an encoder on the global RNG has none to give and raises ValueError)."""
-    states = []
-    for module in model.modules():
-        if isinstance(module, BernoulliRateEncoder):
-            if module.generator is None:
-                raise ValueError("an encoder draws from the global torch RNG")
-            states.append(module.generator.get_state())
-    return states
+    found = encoders(model)
+    if any(m.generator is None for m in found):
+        raise ValueError("an encoder draws from the global torch RNG")
+    return [m.generator.get_state() for m in found]
 
 
 def set_generator_states(model: nn.Module, states: list[torch.Tensor]) -> None:
     """Put back :func:`generator_states` (the encoders must already have private generators)."""
-    mine = [m for m in model.modules() if isinstance(m, BernoulliRateEncoder)]
-    if len(mine) != len(states) or any(m.generator is None for m in mine):
-        raise ValueError(f"{len(states)} encoder states for {len(mine)} seeded encoders")
-    for module, state in zip(mine, states, strict=True):
+    found = encoders(model)
+    if len(found) != len(states) or any(m.generator is None for m in found):
+        raise ValueError(f"{len(states)} encoder states for {len(found)} seeded encoders")
+    for module, state in zip(found, states, strict=True):
         module.generator.set_state(state)

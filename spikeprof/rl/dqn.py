@@ -153,10 +153,7 @@ def train(spec: RunSpec, out: Path, *, resume: bool = False, device: str = "auto
         with StopFlag() as stop:
             bar.start(cfg.total_timesteps, state.step, cfg.epsilon(state.step))
             while state.step < cfg.total_timesteps:
-                if stop.requested:
-                    if in_flight:
-                        envs.step_wait()
-                        in_flight = False
+                if stop.requested:  # a step still in the workers is collected and dropped below
                     save_checkpoint(out, spec, learner, state)
                     raise Interrupted(state.step, out)
                 epsilon = cfg.epsilon(state.step)
@@ -199,7 +196,7 @@ def train(spec: RunSpec, out: Path, *, resume: bool = False, device: str = "auto
         bar.stop()
         if actor_thread is not None:
             actor_thread.shutdown(wait=True)  # the thread must be done with the envs before they close
-        if in_flight:
+        if in_flight:  # collect it so the workers close cleanly (after a failure: whatever it raises)
             with contextlib.suppress(Exception):
                 envs.step_wait()
         envs.close()
