@@ -182,7 +182,9 @@ def train(spec: RunSpec, out: Path, *, resume: bool = False, device: str = "auto
 
                 if _crossed(state.step, cfg.num_envs, cfg.eval_every):
                     last_eval = evaluate(learner, state, spec, eval_env, log)
-                if _crossed(state.step, cfg.num_envs, cfg.checkpoint_every):
+                # The last step's snapshot is written once, below, after the final evaluation: a run
+                # killed between the two must not look complete without its last eval.csv row.
+                if _crossed(state.step, cfg.num_envs, cfg.checkpoint_every) and more:
                     save_checkpoint(out, spec, learner, state)
                 elif now - state.last_flush > 30:
                     run_folder.write_logs(out, state.train_rows, state.eval_rows)

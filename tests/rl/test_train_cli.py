@@ -106,6 +106,22 @@ def test_ctrl_c_checkpoints_and_resume_continues_step_count_and_epsilon(tmp_path
     assert again.exit_code == 2 and "complete" in again.output
 
 
+def test_the_last_snapshot_is_written_once_and_after_the_final_evaluation(tmp_path, monkeypatch) -> None:
+    # A run killed after a snapshot at the last step would look complete without its final eval row.
+    events = []
+    save, evaluate = dqn.save_checkpoint, dqn.evaluate
+    monkeypatch.setattr(dqn, "save_checkpoint", lambda out, spec, learner, state: (
+        events.append(("save", state.step)), save(out, spec, learner, state))[1])
+    monkeypatch.setattr(dqn, "evaluate", lambda learner, state, *a: (
+        events.append(("eval", state.step)), evaluate(learner, state, *a))[1])
+    spec = run_folder.prepare_run(tmp_path / "run", variant="ann", scenario="highway", preset="cpu", seed=0,
+                                  resume=False, force=False, total_timesteps=60, learning_starts=20,
+                                  eval_every=1000, eval_episodes=1, checkpoint_every=20, num_envs=1,
+                                  async_envs=False, train_frequency=2)
+    dqn.train(spec, tmp_path / "run", device="cpu", quiet=True, log=lambda _: None)
+    assert events == [("save", 20), ("save", 40), ("eval", 60), ("save", 60)]
+
+
 def _short_spiking_run(out: Path, async_envs: bool) -> dict:
     spec = run_folder.prepare_run(out, variant="ttsa", scenario="highway", preset="cpu", seed=2, resume=False,
                                   force=False, total_timesteps=60, learning_starts=20, train_frequency=2,
