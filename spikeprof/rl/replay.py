@@ -86,6 +86,12 @@ class ReplayBuffer:
                    "terminated": self.terminated[:n]}
         atomic_write(path, lambda handle: np.savez(handle, state=np.array(state), **arrays))
 
+    @staticmethod
+    def stored_step(path: Path) -> int:
+        """The training step a buffer file of :meth:`save` was written at (reads its state only)."""
+        with np.load(path, allow_pickle=False) as data:
+            return int(json.loads(str(data["state"]))["step"])
+
     def load(self, path: Path) -> int:
         """Restore what :meth:`save` wrote (into a buffer of the same capacity and keys); return its step."""
         with np.load(path, allow_pickle=False) as data:

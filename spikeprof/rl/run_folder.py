@@ -23,7 +23,8 @@ from spikeprof.errors import SpikeprofError, check_choice, check_seed
 from spikeprof.files import atomic_write_text, csv_text, json_text, read_csv
 from spikeprof.rl.config import DQNConfig, get_config
 
-RUN_FILES = ("config.json", "model.pt", "trainer_state.pt", "replay.npz", "train.csv", "eval.csv")
+RUN_FILES = ("config.json", "model.pt", "trainer_state.pt", "replay.npz", "replay.next.npz", "train.csv",
+             "eval.csv")
 TRAIN_COLUMNS = ("step", "episode", "return", "length", "crashed", "epsilon", "loss", "updates",
                  "steps_per_s", "wall_s")
 EVAL_COLUMNS = ("step", "episodes", "return_mean", "return_std", "crash_per_step", "crash_per_episode",

@@ -18,7 +18,8 @@ raised, ``failed`` when the sweep gave up on it, ``done``), the attempts, the wo
 and the seconds of each phase; ``trial.log`` the training's log lines; ``error.txt`` the last
 traceback. A trial is finished when ``trial.json`` says ``done``. Run again, a trial skips the
 phases it finished, and training continues from the last checkpoint (``train --resume``); a
-snapshot left inconsistent by a kill during its writing makes training start over.
+snapshot is written so that a kill during its writing leaves the previous one (see
+``spikeprof.rl.snapshot``); one that still cannot be read makes training start over.
 
 **Failure injection, for testing fault tolerance**: the environment variable
 ``SPIKEPROF_SWEEP_FAIL`` holds comma-separated ``TRIAL[@PHASE]`` items (``ann-s1``,
@@ -144,7 +145,7 @@ def _train(spec: SweepSpec, trial: Trial, folder: Path, cpus: int) -> bool:
     total = spec.dqn.total_timesteps
     step = trained_step(folder)
     if step is not None and step >= total:
-        (folder / "replay.npz").unlink(missing_ok=True)
+        _drop_replay(folder)
         return False
     cfg = spec.dqn
     threads = max(1, cpus - (cfg.num_envs if cfg.async_envs else 0))
@@ -165,8 +166,14 @@ def _train(spec: SweepSpec, trial: Trial, folder: Path, cpus: int) -> bool:
         except SpikeprofError as exc:  # a snapshot half rewritten when the worker died
             log(f"cannot resume ({exc}); training starts over")
             start(resume=False)
-    (folder / "replay.npz").unlink(missing_ok=True)
+    _drop_replay(folder)
     return True
+
+
+def _drop_replay(folder: Path) -> None:
+    """Training is complete: the replay buffer (GBs at the presets) is no longer needed."""
+    for name in ("replay.npz", "replay.next.npz"):
+        (folder / name).unlink(missing_ok=True)
 
 
 def _evaluate(spec: SweepSpec, trial: Trial, folder: Path, cpus: int) -> bool:

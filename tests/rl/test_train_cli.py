@@ -122,6 +122,40 @@ def test_the_last_snapshot_is_written_once_and_after_the_final_evaluation(tmp_pa
     assert events == [("save", 20), ("save", 40), ("eval", 60), ("save", 60)]
 
 
+@pytest.mark.parametrize("cut", ["after_trainer_state", "before_trainer_state"])
+def test_a_snapshot_cut_short_by_a_kill_still_resumes(tmp_path, cut) -> None:
+    import numpy as np
+
+    out = tmp_path / "run"
+    spec = run_folder.prepare_run(out, variant="ann", scenario="highway", preset="cpu", seed=1, resume=False,
+                                  force=False, total_timesteps=60, learning_starts=20, eval_every=40,
+                                  eval_episodes=1, checkpoint_every=1000, num_envs=1, async_envs=False,
+                                  train_frequency=2)
+
+    def press_ctrl_c(line: str) -> None:
+        if line.startswith("eval step 40"):
+            os.kill(os.getpid(), signal.SIGINT)
+
+    with pytest.raises(dqn.Interrupted):
+        dqn.train(spec, out, device="cpu", quiet=True, log=press_ctrl_c)
+    replay, pending = out / "replay.npz", out / "replay.next.npz"
+    assert replay.exists() and not pending.exists()
+    if cut == "after_trainer_state":  # killed before the buffer took its final name
+        replay.replace(pending)
+    else:  # killed after writing the next buffer (a later step), before trainer_state.pt named it
+        with np.load(replay) as data:
+            arrays = dict(data)
+        state = json.loads(str(arrays["state"]))
+        arrays["state"] = np.array(json.dumps({**state, "step": 50}))
+        with open(pending, "wb") as handle:
+            np.savez(handle, **arrays)
+    result = runner.invoke(app, ["train", "--out", str(out), "--resume", "--quiet", "--device", "cpu"])
+    assert result.exit_code == 0, result.output
+    assert not pending.exists()
+    _, info = checkpoint.load(out / "model.pt")
+    assert info["meta"]["steps"] == 60 and info["meta"]["updates"] == (60 - 20) // 2  # counted on
+
+
 def _short_spiking_run(out: Path, async_envs: bool) -> dict:
     spec = run_folder.prepare_run(out, variant="ttsa", scenario="highway", preset="cpu", seed=2, resume=False,
                                   force=False, total_timesteps=60, learning_starts=20, train_frequency=2,

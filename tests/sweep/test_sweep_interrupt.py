@@ -13,7 +13,9 @@ import time
 
 from conftest import TINY, read_rows, run_cli
 
-STEPS = 400  # long enough that the interrupt finds a trial still training
+STEPS = 1200  # long enough that the interrupt finds both trials still training (400 no longer was:
+# with the faster simulation a trial that started first could reach its evaluation before the other
+# wrote its first snapshot)
 ARGS = ["sweep", "--variants", "ann", "--seeds", "0-1", "--steps", str(STEPS), "--checkpoint-every", "50",
         *TINY]
 
