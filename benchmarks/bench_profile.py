@@ -31,6 +31,7 @@ from spikeprof import checkpoint, nets
 from spikeprof.nets.encoding import seed_encoders
 from spikeprof.profiler import profile
 from spikeprof.reporting.net_rules import MODULE_RULES
+from spikeprof.reporting.rollouts import profile_rollouts
 from spikeprof.rl.rollout import greedy_policy, run_episodes
 
 # CPU time of this process: far less sensitive than wall time to other jobs on a shared machine.
@@ -74,6 +75,52 @@ def timed_rollouts(model, scenario, preset, episodes, seed, profiled: bool, env)
     else:
         stats = run_episodes(policy, scenario, preset, episodes, seed, env=env)
     return CLOCK() - start, policy.seconds, stats
+
+
+def cli_rollouts(model, scenario, preset, episodes, seed, mode: str):
+    """(wall s, CPU s of this process, episode stats) of ``spikeprof evaluate``'s rollouts ("plain") or
+    ``spikeprof profile``'s (``profile_rollouts``: "in-process" or "overlapped"), env creation included."""
+    wall, cpu = time.perf_counter(), CLOCK()
+    if mode == "plain":
+        policy = greedy_policy(model, seed=seed)
+        stats = run_episodes(policy, scenario, preset, episodes, seed)
+        policy.release()
+    else:
+        run = profile_rollouts(model, name="bench", scenario=scenario, preset=preset, episodes=episodes,
+                               seed=seed, overlap=mode == "overlapped")
+        stats = list(run.episodes)
+    return time.perf_counter() - wall, CLOCK() - cpu, stats
+
+
+CLI_MODES = ("plain", "in-process", "overlapped")
+
+
+def cli_overhead(variants, args, threads: int) -> None:
+    """Wall-time overhead of ``spikeprof profile``'s rollouts over ``evaluate``'s, both ways of counting."""
+    torch.set_num_threads(threads)
+    print(
+        f"\nspikeprof profile's rollouts (profile_rollouts) vs evaluate's, {args.cli_episodes} episodes, "
+        f"torch's default {threads} thread(s), wall time incl. env creation and the worker's start, "
+        f"best of {args.repeats} (CPU s of this process in brackets):"
+    )
+    print(f"{'variant':10s} {'decisions':>9s} " + " ".join(f"{m + ' s':>18s}" for m in CLI_MODES)
+          + f" {'in-process':>11s} {'overlapped':>11s} same-episodes")
+    for variant in variants:
+        model, _ = build(variant, args.scenario, args.preset, args.checkpoints)
+        cli_rollouts(model, args.scenario, args.preset, 1, args.seed, "overlapped")  # warm-up
+        runs = {mode: [] for mode in CLI_MODES}
+        for _ in range(args.repeats):
+            for mode in CLI_MODES:
+                run = cli_rollouts(model, args.scenario, args.preset, args.cli_episodes, args.seed, mode)
+                runs[mode].append(run)
+        best = {mode: min(runs[mode], key=lambda r: r[0]) for mode in CLI_MODES}
+        n = sum(ep.length for ep in best["plain"][2])
+        plain = best["plain"][0]
+        cells = " ".join(f"{best[m][0]:8.2f} ({best[m][1]:6.2f})" for m in CLI_MODES)
+        overheads = " ".join(f"{100 * (best[m][0] - plain) / plain:10.1f}%" for m in CLI_MODES[1:])
+        same = "yes" if best["plain"][2] == best["in-process"][2] == best["overlapped"][2] else "NO"
+        print(f"{variant:10s} {n:9d} {cells} {overheads} {same}")
+    torch.set_num_threads(1)
 
 
 def collect_observations(model, scenario, preset, seed, env, limit):
@@ -144,7 +191,10 @@ def main() -> None:
     parser.add_argument(
         "--forwards", type=int, default=20, help="Observations for the NeuroBench comparison."
     )
+    parser.add_argument("--cli-episodes", type=int, default=20,
+                        help="Episodes of the profile-vs-evaluate table (profile's default: 20); 0: skip.")
     args = parser.parse_args()
+    default_threads = torch.get_num_threads()
     torch.set_num_threads(1)  # steadier timings on a shared machine
     print(
         f"torch {torch.__version__}, 1 thread, {args.scenario}/{args.preset}, {args.episodes} episode(s), "
@@ -187,6 +237,9 @@ def main() -> None:
         theirs = neurobench_counts(model, observations, args.seed)
         comparisons.append((variant, len(observations), ours, theirs))
         env.close()
+
+    if args.cli_episodes > 0:
+        cli_overhead(args.variants, args, default_threads)
 
     print("\nSame observations and encoder seed, per decision (dense MACs, effective MACs, ACs) and time:")
     for variant, n, (t_ours, ours), theirs in comparisons:

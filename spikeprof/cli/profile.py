@@ -65,7 +65,13 @@ def _load_models(checkpoints: list[Path], env: str | None, device: str):
     return loaded
 
 
-def _profile_all(loaded, episodes: int, seed: int, device: str, progress: bool):
+_OVERLAP_HELP = (
+    "Count in a second process while the environment steps (the same counts; the actions are checked "
+    "to agree); --no-overlap: in this process. Default: overlap on the CPU with 2+ cores."
+)
+
+
+def _profile_all(loaded, episodes: int, seed: int, device: str, progress: bool, overlap: bool | None = None):
     from spikeprof.reporting.rollouts import profile_rollouts
 
     runs = []
@@ -83,6 +89,7 @@ def _profile_all(loaded, episodes: int, seed: int, device: str, progress: bool):
                 device=device,
                 progress=progress,
                 meta=info["meta"],
+                overlap=overlap,
             )
         )
     return runs
@@ -104,6 +111,9 @@ def profile(
     energy_model: list[str] = typer.Option([], "--energy-model", help=_ENERGY_HELP),
     formats: list[str] = typer.Option([], "--format", help="Extra outputs: json | md (repeatable)."),
     device: str = typer.Option("cpu", help="cpu | cuda"),
+    overlap: bool | None = typer.Option(
+        None, "--overlap/--no-overlap", help=_OVERLAP_HELP, show_default=False
+    ),
     training_step: bool = typer.Option(
         False, "--training-step",
         help="Also count one DQN update per model (forward, backward, Adam step, target forward): "
@@ -122,6 +132,8 @@ def profile(
         check_seed(seed, "--seed")
         for fmt in formats:
             check_choice("format", fmt, FORMATS)
+        if overlap and device != "cpu":
+            raise SpikeprofError(f"--overlap counts on the CPU only; with --device {device} leave it out")
         _check_device(device)
         table = resolve_table(energy_table, e_mac, e_ac)
         models = parse_specs(energy_model)
@@ -131,7 +143,7 @@ def profile(
             out.parent.mkdir(exist_ok=True)
         out = check_out_folder(out)
         loaded = _load_models(checkpoints, env, device)
-        runs = _profile_all(loaded, episodes, seed, device, progress=True)
+        runs = _profile_all(loaded, episodes, seed, device, progress=True, overlap=overlap)
         out.mkdir(exist_ok=True)
         run_info = {
             "seed": seed,

@@ -5,12 +5,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import torch
 from torch import nn
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import ProfileResult, profile
 from spikeprof.profiler.energy.models import parameter_bytes
 from spikeprof.reporting.net_rules import MODULE_RULES
+from spikeprof.reporting.profile_worker import (
+    MirroredPolicy,
+    ProfileWorker,
+    can_rebuild,
+    check_same_actions,
+    usable_cpus,
+)
 from spikeprof.rl.rollout import EpisodeStats, greedy_policy, run_episodes, summarize
 
 
@@ -56,21 +64,34 @@ def profile_rollouts(
     device: str = "cpu",
     progress: bool = False,
     meta: dict[str, Any] | None = None,
+    overlap: bool | None = None,
 ) -> RolloutProfile:
     """Run greedy episodes of ``model`` with the profiler on; every forward is one decision.
+
+    ``overlap``: count in a worker process while the environment steps (``profile_worker``: the
+    same counts, checked by the actions; networks of ``nets.build`` only); ``None`` (default): for
+    such a network when ``device`` is the CPU and this process may use two CPUs or more.
+    Otherwise the profiler runs in this process, on the forwards that choose the actions.
 
     Raises ``SpikeprofError`` if the profiler did not see exactly one forward per decision
     (a model that bypasses its own ``forward`` would otherwise be under-counted silently).
     """
+    if overlap is None:
+        overlap = device == "cpu" and usable_cpus() >= 2 and can_rebuild(model)
+    elif overlap and device != "cpu":
+        raise SpikeprofError(f"overlapped profiling runs on the CPU only, not on {device!r}")
     policy = greedy_policy(model, device=device, seed=seed)
     param_bytes = parameter_bytes(policy.model)
     try:
-        # spikeprof's nets run every neuron's T steps inside one forward: "forward" sequences.
-        with profile(policy.model, sequence="forward", module_rules=MODULE_RULES) as prof:
-            stats = run_episodes(policy, scenario, preset, episodes, seed, progress=progress)
+        if overlap:
+            result, stats = _profile_in_worker(policy, name, scenario, preset, episodes, seed, progress)
+        else:
+            # spikeprof's nets run every neuron's T steps inside one forward: "forward" sequences.
+            with profile(policy.model, sequence="forward", module_rules=MODULE_RULES) as prof:
+                stats = run_episodes(policy, scenario, preset, episodes, seed, progress=progress)
+            result = prof.result()
     finally:
         policy.release()
-    result = prof.result()
     decisions = sum(ep.length for ep in stats)
     if result.forwards != decisions:
         raise SpikeprofError(
@@ -88,3 +109,24 @@ def profile_rollouts(
         meta=dict(meta or {}),
         param_bytes=param_bytes,
     )
+
+
+def _profile_in_worker(policy, name: str, scenario: str, preset: str, episodes: int, seed: int,
+                       progress: bool) -> tuple[ProfileResult, list[EpisodeStats]]:
+    """The episodes played with ``policy``'s plain forwards, counted by a ``ProfileWorker``.
+
+    The two processes share this one's torch threads: OpenMP threads that outnumber the cores spin
+    against each other (a forward ran 30x slower with 2 + 2 threads on 2 cores)."""
+    threads = torch.get_num_threads()
+    share = max(1, threads // 2)
+    worker = ProfileWorker(policy.model, share)
+    torch.set_num_threads(share)
+    try:
+        mirrored = MirroredPolicy(policy, worker)
+        stats = run_episodes(mirrored, scenario, preset, episodes, seed, progress=progress)
+        result, actions = worker.finish()
+    finally:
+        torch.set_num_threads(threads)
+        worker.close()
+    check_same_actions(mirrored.actions, actions, name)
+    return result, stats

@@ -57,9 +57,11 @@ def read_rows(path) -> list[dict]:
 
 
 def test_profile_writes_every_report_and_the_same_seed_gives_identical_csvs(tmp_path, checkpoints):
+    # Counted in this process (a) or in a worker process beside the rollout (b): the same files.
     args = [str(checkpoints[v]) for v in ("ann", "ssa", "ttsa")] + ["--episodes", "1", "--seed", "3"]
-    for name in ("a", "b"):
-        result = runner.invoke(app, ["profile", *args, "--out", str(tmp_path / name), "--format", "md"])
+    for name, where in (("a", "--no-overlap"), ("b", "--overlap")):
+        out = ["--out", str(tmp_path / name), "--format", "md"]
+        result = runner.invoke(app, ["profile", *args, *out, where])
         assert result.exit_code == 0, result.output
     for csv_name in ("layers.csv", "timesteps.csv", "summary.csv", "energy.csv", "breakeven.csv"):
         assert (tmp_path / "a" / csv_name).read_bytes() == (tmp_path / "b" / csv_name).read_bytes()
@@ -194,6 +196,7 @@ def test_check_exits_2_on_corrupt_missing_or_mismatched_baselines(tmp_path, chec
         (["--format", "xlsx"], "unknown format 'xlsx'; valid choices: csv, json, md"),
         (["--energy-table", "fp64"], "unknown energy table 'fp64'"),
         (["--e-mac", "4.6"], "give both --e-mac and --e-ac"),
+        (["--overlap", "--device", "cuda"], "--overlap counts on the CPU only; with --device cuda"),
     ],
 )
 def test_profile_bad_input_gives_one_line_and_exit_2(tmp_path, checkpoints, extra, message):

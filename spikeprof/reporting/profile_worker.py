@@ -1,0 +1,265 @@
+"""The profiler in a second process, fed the rollout's observations while the environment steps.
+
+Why: a profiled forward costs more than a plain one (the counting, and the reference paths it must
+see: 3.3 -> 7.6 ms for TTSA at the cpu preset, against a ~20 ms highway step), and on a machine with
+two cores the counting does not have to wait for the environment. So ``profile_rollouts(...,
+overlap=True)`` plays the episodes as ``evaluate`` does, acting with a plain forward of the model,
+and sends every episode start and every observation to a worker process that holds a copy of the
+model (in eval mode, its rate encoders seeded the same way) and runs the same greedy forward under
+``profile()``. The worker's forwards are the rollout's: same weights, same observations, same
+encoder streams, same order, so its counts are the ones an in-process profile would give, and the
+worker checks it: it returns the action of every profiled forward, and the rollout's actions must
+equal them (else ``SpikeprofError``: the profiled forward would not describe the rollout).
+
+The worker is a fresh interpreter (``subprocess``, POSIX: a socket pair; not multiprocessing's
+spawn, which would re-run the caller's ``__main__``), rebuilt from the network's ``variant``,
+``config`` and state dict and told the parent's torch thread count, fused-kernel switch and
+``SPIKEPROF_*`` environment. It runs in its own session, so Ctrl-C reaches only the parent, which
+closes the socket: the worker then exits. Messages are ``("reset", seed)``,
+``("obs", {key: array})`` and ``("end", None)``; the answer is ``("done", result, actions)`` or
+``("error", kind, message)``, also sent early when it fails, which the parent sees at its next
+observation.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+import queue
+import socket
+import subprocess
+import sys
+import threading
+import traceback
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from spikeprof.errors import SpikeprofError
+
+
+def usable_cpus() -> int:
+    """CPUs this process may run on (its affinity where the platform tells it)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _put(conn: Connection, message: Any) -> None:
+    # Plain pickle: Connection.send's pickler would pass tensors as shared-memory handles, which need
+    # multiprocessing's own process start.
+    conn.send_bytes(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _get(conn: Connection) -> Any:
+    return pickle.loads(conn.recv_bytes())
+
+
+def can_rebuild(model: Any) -> bool:
+    """Whether a worker can rebuild ``model``: a network of ``spikeprof.nets.build`` (its ``variant`` and
+    ``config``; snnTorch's surrogate closures make the module itself unpicklable)."""
+    variant, config = getattr(model, "variant", None), getattr(model, "config", None)
+    return isinstance(variant, str) and isinstance(config, dict)
+
+
+def main() -> None:
+    """Worker process entry: ``python -c ... main() FD``, FD a socket to the parent."""
+    conn = Connection(int(sys.argv[1]))
+    try:
+        setup = _get(conn)
+    except EOFError:  # the parent went away before it said anything
+        return
+    _serve(conn, *setup)
+    # Everything is sent: skip the interpreter's teardown (~0.35 s with torch loaded), which the
+    # parent would wait for.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def _serve(conn: Connection, spec: tuple, threads: int, fused: bool, env: dict[str, str]) -> None:
+    """Profile greedy forwards of the model ``spec`` rebuilds (variant, config, state) on the
+    observations ``conn`` brings."""
+    os.environ.update(env)
+    try:
+        import torch
+
+        from spikeprof.nets import build_from_config, lif_kernels
+        from spikeprof.profiler import profile
+        from spikeprof.reporting.net_rules import MODULE_RULES
+        from spikeprof.rl.rollout import greedy_policy
+
+        torch.set_num_threads(threads)
+        lif_kernels.set_fused(fused)
+        variant, config, state = spec
+        model = build_from_config(variant, config)
+        model.load_state_dict(state)
+        policy = greedy_policy(model)  # reseeded by every episode's "reset"
+        actions: list[int] = []
+        with profile(policy.model, sequence="forward", module_rules=MODULE_RULES) as prof:
+            while True:
+                try:
+                    kind, value = _get(conn)
+                except EOFError:  # the parent stopped (Ctrl-C, or it failed): nothing to answer
+                    return
+                if kind == "obs":
+                    actions.append(policy(value))
+                elif kind == "reset":
+                    policy.reset(value)
+                else:
+                    break
+        _put(conn, ("done", prof.result(), actions))
+    except SpikeprofError as err:
+        _answer(conn, ("error", "user", str(err)))
+    except Exception:
+        _answer(conn, ("error", "bug", traceback.format_exc()))
+    finally:
+        conn.close()
+
+
+def _answer(conn: Connection, message: tuple) -> None:
+    with contextlib.suppress(OSError):  # the parent may be gone
+        _put(conn, message)
+
+
+class ProfileWorker:
+    """A worker process that profiles a copy of ``model`` (on the CPU; ``can_rebuild(model)``) with
+    ``threads`` torch threads.
+
+    ``reset(seed)`` and ``observe(obs)`` mirror the rollout's policy calls; ``finish()`` returns
+    ``(ProfileResult, actions)``; ``close()`` stops the process (always call it, ``finally``).
+    Messages are pickled at once (the arrays may be reused by the caller) and sent by a thread from
+    a queue of at most ``QUEUE_LIMIT``: a socket holds ~10 observations, and the worker, busy with
+    its ~2 s of imports at first, would otherwise hold the rollout back to its own pace.
+    """
+
+    QUEUE_LIMIT = 4096  # observations (~21 kB each at the cpu preset); beyond it the rollout waits
+
+    def __init__(self, model: Any, threads: int):
+        from spikeprof.nets import lif_kernels
+
+        if not can_rebuild(model):
+            raise SpikeprofError(
+                "a profiling worker can only rebuild networks of spikeprof.nets.build, not "
+                f"{type(model).__name__}"
+            )
+        state = {key: value.detach().cpu() for key, value in model.state_dict().items()}
+        self._sock, theirs = socket.socketpair()
+        package_root = str(Path(__file__).resolve().parents[2])
+        code = f"import sys; sys.path.insert(0, {package_root!r}); from {__name__} import main; main()"
+        # A fresh interpreter (not multiprocessing's spawn, which re-runs the caller's __main__), in its
+        # own session so a Ctrl-C reaches only the parent, which stops it.
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", code, str(theirs.fileno())],
+            pass_fds=(theirs.fileno(),),
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        theirs.close()
+        self._conn = Connection(os.dup(self._sock.fileno()))
+        self._queue: queue.Queue[bytes | None] = queue.Queue(self.QUEUE_LIMIT)
+        self._broken = False
+        self._sender = threading.Thread(target=self._send_queued, name="spikeprof-sender", daemon=True)
+        self._sender.start()
+        env = {k: v for k, v in os.environ.items() if k.startswith("SPIKEPROF_")}
+        self._send(((model.variant, model.config, state), threads, lif_kernels.fused_enabled(), env))
+
+    def _send_queued(self) -> None:
+        while (data := self._queue.get()) is not None:
+            try:
+                self._conn.send_bytes(data)
+            except OSError:  # the worker is gone; the next call says why
+                self._broken = True
+                return
+
+    def _send(self, message: Any) -> None:
+        if self._broken or self._conn.poll():  # it failed: say why now
+            self._raise(self._answer())
+        self._queue.put(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def reset(self, seed: int) -> None:
+        self._send(("reset", seed))
+
+    def observe(self, obs: dict[str, np.ndarray]) -> None:
+        self._send(("obs", obs))
+
+    def finish(self):
+        """Wait for the worker's counts: ``(ProfileResult, [action of each profiled forward])``."""
+        self._send(("end", None))
+        answer = self._answer()
+        if answer[0] != "done":
+            self._raise(answer)
+        self._proc.wait()
+        return answer[1], answer[2]
+
+    def _answer(self) -> tuple:
+        try:
+            return _get(self._conn)
+        except (EOFError, OSError):
+            code = self._proc.wait()
+            raise SpikeprofError(
+                f"the profiling worker process stopped without an answer (exit code {code})"
+            ) from None
+
+    def _raise(self, answer: tuple) -> None:
+        if answer[0] == "done":
+            raise RuntimeError("the profiling worker answered before it was asked to finish")
+        _, kind, message = answer
+        if kind == "user":
+            raise SpikeprofError(message)
+        raise RuntimeError(f"the profiling worker process failed:\n{message}")
+
+    def close(self) -> None:
+        # Shut the socket first: a send blocked in the thread fails, a worker still reading sees EOF
+        # and exits.
+        with contextlib.suppress(OSError):
+            self._sock.shutdown(socket.SHUT_RDWR)
+        with contextlib.suppress(queue.Full):
+            self._queue.put_nowait(None)
+        self._sender.join()
+        self._conn.close()
+        self._sock.close()
+        try:
+            self._proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+
+
+class MirroredPolicy:
+    """``policy`` (a ``GreedyPolicy``) whose episode starts and observations also go to ``worker``;
+    ``actions`` are the ones it took, for the check against the worker's."""
+
+    def __init__(self, policy: Any, worker: ProfileWorker):
+        self.policy, self.worker = policy, worker
+        self.input_keys = policy.input_keys
+        self.actions: list[int] = []
+
+    def reset(self, seed: int) -> None:
+        self.policy.reset(seed)
+        self.worker.reset(seed)
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> int:
+        action = self.policy(obs)
+        self.worker.observe({key: obs[key] for key in self.input_keys})
+        self.actions.append(action)
+        return action
+
+
+def check_same_actions(taken: list[int], profiled: list[int], name: str) -> None:
+    """The rollout's actions must be the profiled forwards' (else the counts would not describe it)."""
+    if len(taken) != len(profiled):
+        raise SpikeprofError(
+            f"model {name!r}: the profiling worker ran {len(profiled)} forwards for {len(taken)} decisions"
+        )
+    for i, (a, b) in enumerate(zip(taken, profiled, strict=True)):
+        if a != b:
+            raise SpikeprofError(
+                f"model {name!r}: at decision {i} the profiled forward chose action {b}, the rollout {a}: "
+                "the model does not compute the same under the profiler; profile it in process "
+                "(--no-overlap)"
+            )

@@ -1,0 +1,107 @@
+"""Overlapped profiling: the counts of a worker process fed the rollout's observations are the
+in-process profiler's, and any disagreement or failure is an error, never other numbers."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+import spikeprof
+from spikeprof import nets
+from spikeprof.errors import SpikeprofError
+from spikeprof.profiler import energy
+from spikeprof.reporting import profile_worker
+from spikeprof.reporting.rollouts import profile_rollouts
+from spikeprof.reporting.tables import layer_rows, timestep_rows
+
+
+def rollout(model, episodes=1, seed=0, **options):
+    return profile_rollouts(
+        model, name="ttsa", scenario="highway", preset="cpu", episodes=episodes, seed=seed, **options
+    )
+
+
+@pytest.fixture(scope="module")
+def ttsa():
+    space = spikeprof.make_env("highway", preset="cpu", seed=0).observation_space
+    torch.manual_seed(0)
+    return nets.build("ttsa", space)
+
+
+def test_overlapped_counts_equal_the_in_process_counts_and_episodes(ttsa):
+    runs = {
+        overlap: rollout(ttsa, episodes=2, seed=5, overlap=overlap)
+        for overlap in (False, True)
+    }
+    inline, overlapped = runs[False], runs[True]
+    assert overlapped.episodes == inline.episodes and overlapped.decisions > 2
+    assert overlapped.result == inline.result  # every layer, time step, traffic column and op group
+    table = energy.resolve_table(None)
+    assert layer_rows([overlapped], table) == layer_rows([inline], table)
+    assert timestep_rows([overlapped]) == timestep_rows([inline])
+    assert overlapped.result.total("acs") > 0
+
+
+def test_overlap_restores_the_thread_count_and_leaves_no_worker(ttsa):
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        rollout(ttsa, overlap=True)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_rollout_actions_that_differ_from_the_profiled_forwards_are_an_error(ttsa):
+    # A hook on the parent's model changes its actions; the worker's rebuilt copy has no hook, so its
+    # counts would describe forwards the rollout did not take.
+    handle = ttsa.register_forward_hook(lambda module, args, q: -q)
+    try:
+        with pytest.raises(SpikeprofError, match=r"at decision 0 the profiled forward chose action \d, the"):
+            rollout(ttsa, overlap=True)
+    finally:
+        handle.remove()
+
+
+def test_a_worker_that_dies_is_a_one_line_error(ttsa):
+    worker = profile_worker.ProfileWorker(ttsa, 1)
+    try:
+        worker.reset(0)
+        worker._proc.kill()
+        worker._proc.wait()
+        with pytest.raises(SpikeprofError, match=r"stopped without an answer \(exit code -9\)"):
+            for _ in range(100):  # the socket may take a few sends to report the broken pipe
+                worker.observe({})
+            worker.finish()
+    finally:
+        worker.close()
+
+
+def test_an_error_inside_the_worker_reaches_the_parent(ttsa):
+    worker = profile_worker.ProfileWorker(ttsa, 1)
+    try:
+        worker.reset(0)
+        worker.observe({"bev": "not an image"})  # the worker's forward fails on it
+        with pytest.raises(RuntimeError, match="the profiling worker process failed:\n(.|\n)*Traceback"):
+            worker.finish()
+    finally:
+        worker.close()
+
+
+def test_closing_a_waiting_worker_ends_it_cleanly(ttsa):
+    worker = profile_worker.ProfileWorker(ttsa, 1)
+    worker.reset(0)
+    worker.close()
+    assert worker._proc.returncode == 0
+
+
+def test_only_networks_of_nets_build_can_be_overlapped():
+    plain = torch.nn.Linear(2, 2)
+    assert not profile_worker.can_rebuild(plain)
+    with pytest.raises(SpikeprofError, match="can only rebuild networks of spikeprof.nets.build, not Linear"):
+        profile_worker.ProfileWorker(plain, 1)
+
+
+def test_overlap_on_a_gpu_device_is_refused(ttsa):
+    with pytest.raises(SpikeprofError, match="overlapped profiling runs on the CPU only"):
+        rollout(ttsa, device="cuda", overlap=True)
