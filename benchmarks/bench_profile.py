@@ -77,11 +77,13 @@ def timed_rollouts(model, scenario, preset, episodes, seed, profiled: bool, env)
     return CLOCK() - start, policy.seconds, stats
 
 
-def cli_rollouts(model, scenario, preset, episodes, seed, mode: str):
-    """(wall s, CPU s of this process, episode stats) of ``spikeprof evaluate``'s rollouts ("plain") or
-    ``spikeprof profile``'s (``profile_rollouts``: "in-process" or "overlapped"), env creation included."""
+def cli_rollouts(model, scenario, preset, episodes, seed, mode: str, threads: int):
+    """(wall s, CPU s of this process, episode stats) of ``spikeprof evaluate``'s rollouts ("plain", with
+    ``threads`` torch threads; "plain/2": half of them, as the overlapped rollout keeps) or ``spikeprof
+    profile``'s (``profile_rollouts``: "in-process" or "overlapped"), env creation included."""
+    torch.set_num_threads(max(1, threads // 2) if mode == "plain/2" else threads)
     wall, cpu = time.perf_counter(), CLOCK()
-    if mode == "plain":
+    if mode.startswith("plain"):
         policy = greedy_policy(model, seed=seed)
         stats = run_episodes(policy, scenario, preset, episodes, seed)
         policy.release()
@@ -89,36 +91,39 @@ def cli_rollouts(model, scenario, preset, episodes, seed, mode: str):
         run = profile_rollouts(model, name="bench", scenario=scenario, preset=preset, episodes=episodes,
                                seed=seed, overlap=mode == "overlapped")
         stats = list(run.episodes)
-    return time.perf_counter() - wall, CLOCK() - cpu, stats
+    elapsed = time.perf_counter() - wall, CLOCK() - cpu
+    torch.set_num_threads(threads)
+    return *elapsed, stats
 
 
-CLI_MODES = ("plain", "in-process", "overlapped")
+CLI_MODES = ("plain", "plain/2", "in-process", "overlapped")
 
 
 def cli_overhead(variants, args, threads: int) -> None:
-    """Wall-time overhead of ``spikeprof profile``'s rollouts over ``evaluate``'s, both ways of counting."""
-    torch.set_num_threads(threads)
+    """Wall-time overhead of ``spikeprof profile``'s rollouts over ``evaluate``'s, both ways of counting,
+    against the faster of the two plain runs."""
     print(
         f"\nspikeprof profile's rollouts (profile_rollouts) vs evaluate's, {args.cli_episodes} episodes, "
-        f"torch's default {threads} thread(s), wall time incl. env creation and the worker's start, "
-        f"best of {args.repeats} (CPU s of this process in brackets):"
+        f"torch's default {threads} thread(s) (plain/2: {max(1, threads // 2)}), wall time incl. env "
+        f"creation and the worker's start, best of {args.repeats} (CPU s of this process in brackets); "
+        "overhead against the faster plain run:"
     )
     print(f"{'variant':10s} {'decisions':>9s} " + " ".join(f"{m + ' s':>18s}" for m in CLI_MODES)
           + f" {'in-process':>11s} {'overlapped':>11s} same-episodes")
     for variant in variants:
         model, _ = build(variant, args.scenario, args.preset, args.checkpoints)
-        cli_rollouts(model, args.scenario, args.preset, 1, args.seed, "overlapped")  # warm-up
+        cli_rollouts(model, args.scenario, args.preset, 1, args.seed, "overlapped", threads)  # warm-up
         runs = {mode: [] for mode in CLI_MODES}
+        where = (args.scenario, args.preset, args.cli_episodes, args.seed)
         for _ in range(args.repeats):
             for mode in CLI_MODES:
-                run = cli_rollouts(model, args.scenario, args.preset, args.cli_episodes, args.seed, mode)
-                runs[mode].append(run)
+                runs[mode].append(cli_rollouts(model, *where, mode, threads))
         best = {mode: min(runs[mode], key=lambda r: r[0]) for mode in CLI_MODES}
         n = sum(ep.length for ep in best["plain"][2])
-        plain = best["plain"][0]
+        plain = min(best["plain"][0], best["plain/2"][0])
         cells = " ".join(f"{best[m][0]:8.2f} ({best[m][1]:6.2f})" for m in CLI_MODES)
-        overheads = " ".join(f"{100 * (best[m][0] - plain) / plain:10.1f}%" for m in CLI_MODES[1:])
-        same = "yes" if best["plain"][2] == best["in-process"][2] == best["overlapped"][2] else "NO"
+        overheads = " ".join(f"{100 * (best[m][0] - plain) / plain:10.1f}%" for m in CLI_MODES[2:])
+        same = "yes" if all(best[m][2] == best["plain"][2] for m in CLI_MODES) else "NO"
         print(f"{variant:10s} {n:9d} {cells} {overheads} {same}")
     torch.set_num_threads(1)
 

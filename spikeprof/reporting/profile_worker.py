@@ -12,17 +12,19 @@ worker checks it: it returns the action of every profiled forward, and the rollo
 equal them (else ``SpikeprofError``: the profiled forward would not describe the rollout).
 
 The worker is a fresh interpreter (``subprocess``, POSIX: a socket pair; not multiprocessing's
-spawn, which would re-run the caller's ``__main__``), rebuilt from the network's ``variant``,
-``config`` and state dict and told the parent's torch thread count, fused-kernel switch and
-``SPIKEPROF_*`` environment. It runs in its own session, so Ctrl-C reaches only the parent, which
-closes the socket: the worker then exits. Messages are ``("reset", seed)``,
-``("obs", {key: array})`` and ``("end", None)``; the answer is ``("done", result, actions)`` or
-``("error", kind, message)``, also sent early when it fails, which the parent sees at its next
-observation.
+spawn, which would re-run the caller's ``__main__``) with the parent's environment. One worker
+serves a process's profiling sessions one after another (``shared_worker``: its ~2 s start is paid
+once, not per checkpoint). A session begins with ``(spec, threads, fused)``: the network rebuilt
+from its ``variant``, ``config`` and state dict, the torch thread count and the fused-kernel switch;
+then ``("reset", seed)`` and ``("obs", {key: array})`` messages, and ``("end", None)``, answered by
+``("done", result, actions)``. A failure is answered ``("error", kind, message)`` at once (the
+parent sees it at its next message) and ends the worker. It runs in its own session, so Ctrl-C
+reaches only the parent, which closes the socket: the worker then exits.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import pickle
@@ -39,6 +41,8 @@ from typing import Any
 import numpy as np
 
 from spikeprof.errors import SpikeprofError
+
+SUPPORTED = os.name == "posix"  # the worker gets its socket through ``pass_fds``
 
 
 def usable_cpus() -> int:
@@ -67,24 +71,22 @@ def can_rebuild(model: Any) -> bool:
 
 
 def main() -> None:
-    """Worker process entry: ``python -c ... main() FD``, FD a socket to the parent."""
+    """Worker process entry: ``python -c ... main() FD``, FD a socket to the parent; one profiling
+    session after another until the parent closes the socket or a session fails."""
     conn = Connection(int(sys.argv[1]))
-    try:
-        setup = _get(conn)
-    except EOFError:  # the parent went away before it said anything
-        return
-    _serve(conn, *setup)
-    # Everything is sent: skip the interpreter's teardown (~0.35 s with torch loaded), which the
-    # parent would wait for.
+    with contextlib.suppress(EOFError, OSError):  # EOF: the parent is done with us
+        while _serve(conn, *_get(conn)):
+            pass
+    conn.close()
+    # Everything is sent: skip the interpreter's teardown (~0.35 s with torch loaded).
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
 
 
-def _serve(conn: Connection, spec: tuple, threads: int, fused: bool, env: dict[str, str]) -> None:
-    """Profile greedy forwards of the model ``spec`` rebuilds (variant, config, state) on the
-    observations ``conn`` brings."""
-    os.environ.update(env)
+def _serve(conn: Connection, spec: tuple, threads: int, fused: bool) -> bool:
+    """One session: profile greedy forwards of the model ``spec`` rebuilds (variant, config, state) on
+    the observations ``conn`` brings, answer the counts; False when it failed (the error is sent)."""
     try:
         import torch
 
@@ -101,24 +103,21 @@ def _serve(conn: Connection, spec: tuple, threads: int, fused: bool, env: dict[s
         policy = greedy_policy(model)  # reseeded by every episode's "reset"
         actions: list[int] = []
         with profile(policy.model, sequence="forward", module_rules=MODULE_RULES) as prof:
-            while True:
-                try:
-                    kind, value = _get(conn)
-                except EOFError:  # the parent stopped (Ctrl-C, or it failed): nothing to answer
-                    return
+            while (message := _get(conn))[0] != "end":
+                kind, value = message
                 if kind == "obs":
                     actions.append(policy(value))
                 elif kind == "reset":
                     policy.reset(value)
-                else:
-                    break
         _put(conn, ("done", prof.result(), actions))
+        return True
+    except (EOFError, OSError):  # the parent stopped (Ctrl-C, or it failed): nothing to answer
+        return False
     except SpikeprofError as err:
         _answer(conn, ("error", "user", str(err)))
     except Exception:
         _answer(conn, ("error", "bug", traceback.format_exc()))
-    finally:
-        conn.close()
+    return False
 
 
 def _answer(conn: Connection, message: tuple) -> None:
@@ -127,11 +126,12 @@ def _answer(conn: Connection, message: tuple) -> None:
 
 
 class ProfileWorker:
-    """A worker process that profiles a copy of ``model`` (on the CPU; ``can_rebuild(model)``) with
-    ``threads`` torch threads.
+    """A worker process that profiles copies of networks (on the CPU), one session at a time.
 
-    ``reset(seed)`` and ``observe(obs)`` mirror the rollout's policy calls; ``finish()`` returns
-    ``(ProfileResult, actions)``; ``close()`` stops the process (always call it, ``finally``).
+    ``begin(model, threads)`` starts a session on a copy of ``model`` (``can_rebuild(model)``) with
+    ``threads`` torch threads; ``reset(seed)`` and ``observe(obs)`` mirror the rollout's policy
+    calls; ``finish()`` returns ``(ProfileResult, actions)`` and leaves the process ready for the
+    next session; ``close()`` stops it (after any failure: the worker exits when a session fails).
     Messages are pickled at once (the arrays may be reused by the caller) and sent by a thread from
     a queue of at most ``QUEUE_LIMIT``: a socket holds ~10 observations, and the worker, busy with
     its ~2 s of imports at first, would otherwise hold the rollout back to its own pace.
@@ -139,20 +139,15 @@ class ProfileWorker:
 
     QUEUE_LIMIT = 4096  # observations (~21 kB each at the cpu preset); beyond it the rollout waits
 
-    def __init__(self, model: Any, threads: int):
-        from spikeprof.nets import lif_kernels
-
-        if not can_rebuild(model):
-            raise SpikeprofError(
-                "a profiling worker can only rebuild networks of spikeprof.nets.build, not "
-                f"{type(model).__name__}"
-            )
-        state = {key: value.detach().cpu() for key, value in model.state_dict().items()}
+    def __init__(self):
+        if not SUPPORTED:
+            raise SpikeprofError("overlapped profiling needs a POSIX system; profile in process instead")
         self._sock, theirs = socket.socketpair()
         package_root = str(Path(__file__).resolve().parents[2])
         code = f"import sys; sys.path.insert(0, {package_root!r}); from {__name__} import main; main()"
         # A fresh interpreter (not multiprocessing's spawn, which re-runs the caller's __main__), in its
         # own session so a Ctrl-C reaches only the parent, which stops it.
+        self.env = _spikeprof_env()
         self._proc = subprocess.Popen(
             [sys.executable, "-c", code, str(theirs.fileno())],
             pass_fds=(theirs.fileno(),),
@@ -165,8 +160,17 @@ class ProfileWorker:
         self._broken = False
         self._sender = threading.Thread(target=self._send_queued, name="spikeprof-sender", daemon=True)
         self._sender.start()
-        env = {k: v for k, v in os.environ.items() if k.startswith("SPIKEPROF_")}
-        self._send(((model.variant, model.config, state), threads, lif_kernels.fused_enabled(), env))
+
+    def begin(self, model: Any, threads: int) -> None:
+        from spikeprof.nets import lif_kernels
+
+        if not can_rebuild(model):
+            raise SpikeprofError(
+                "a profiling worker can only rebuild networks of spikeprof.nets.build, not "
+                f"{type(model).__name__}"
+            )
+        state = {key: value.detach().cpu() for key, value in model.state_dict().items()}
+        self._send(((model.variant, model.config, state), threads, lif_kernels.fused_enabled()))
 
     def _send_queued(self) -> None:
         while (data := self._queue.get()) is not None:
@@ -177,7 +181,7 @@ class ProfileWorker:
                 return
 
     def _send(self, message: Any) -> None:
-        if self._broken or self._conn.poll():  # it failed: say why now
+        if self._broken or self._conn.poll():  # it failed (the only early answer): say why now
             self._raise(self._answer())
         self._queue.put(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
 
@@ -188,12 +192,11 @@ class ProfileWorker:
         self._send(("obs", obs))
 
     def finish(self):
-        """Wait for the worker's counts: ``(ProfileResult, [action of each profiled forward])``."""
+        """Wait for the session's counts: ``(ProfileResult, [action of each profiled forward])``."""
         self._send(("end", None))
         answer = self._answer()
         if answer[0] != "done":
             self._raise(answer)
-        self._proc.wait()
         return answer[1], answer[2]
 
     def _answer(self) -> tuple:
@@ -228,6 +231,38 @@ class ProfileWorker:
         except subprocess.TimeoutExpired:
             self._proc.kill()
             self._proc.wait()
+
+
+def _spikeprof_env() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if k.startswith("SPIKEPROF_")}
+
+
+_shared: ProfileWorker | None = None
+
+
+def shared_worker() -> ProfileWorker:
+    """This process's reusable worker (started on first use, or again when the ``SPIKEPROF_*``
+    environment it was started with changed); ``discard`` it after a failed session."""
+    global _shared
+    if _shared is not None and (_shared.env != _spikeprof_env() or _shared._proc.poll() is not None):
+        discard(_shared)
+    if _shared is None:
+        _shared = ProfileWorker()
+    return _shared
+
+
+def discard(worker: ProfileWorker) -> None:
+    """Close ``worker``; the next ``shared_worker()`` starts a fresh one if it was the shared one."""
+    global _shared
+    if worker is _shared:
+        _shared = None
+    worker.close()
+
+
+@atexit.register
+def _close_shared() -> None:
+    if _shared is not None:
+        discard(_shared)
 
 
 class MirroredPolicy:

@@ -11,14 +11,8 @@ from torch import nn
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import ProfileResult, profile
 from spikeprof.profiler.energy.models import parameter_bytes
+from spikeprof.reporting import profile_worker
 from spikeprof.reporting.net_rules import MODULE_RULES
-from spikeprof.reporting.profile_worker import (
-    MirroredPolicy,
-    ProfileWorker,
-    can_rebuild,
-    check_same_actions,
-    usable_cpus,
-)
 from spikeprof.rl.rollout import EpisodeStats, greedy_policy, run_episodes, summarize
 
 
@@ -70,14 +64,19 @@ def profile_rollouts(
 
     ``overlap``: count in a worker process while the environment steps (``profile_worker``: the
     same counts, checked by the actions; networks of ``nets.build`` only); ``None`` (default): for
-    such a network when ``device`` is the CPU and this process may use two CPUs or more.
-    Otherwise the profiler runs in this process, on the forwards that choose the actions.
+    such a network when ``device`` is the CPU, this process may use two CPUs or more and the system
+    is POSIX. Otherwise the profiler runs in this process, on the forwards that choose the actions.
 
     Raises ``SpikeprofError`` if the profiler did not see exactly one forward per decision
     (a model that bypasses its own ``forward`` would otherwise be under-counted silently).
     """
     if overlap is None:
-        overlap = device == "cpu" and usable_cpus() >= 2 and can_rebuild(model)
+        overlap = (
+            profile_worker.SUPPORTED
+            and device == "cpu"
+            and profile_worker.usable_cpus() >= 2
+            and profile_worker.can_rebuild(model)
+        )
     elif overlap and device != "cpu":
         raise SpikeprofError(f"overlapped profiling runs on the CPU only, not on {device!r}")
     policy = greedy_policy(model, device=device, seed=seed)
@@ -116,17 +115,21 @@ def _profile_in_worker(policy, name: str, scenario: str, preset: str, episodes: 
     """The episodes played with ``policy``'s plain forwards, counted by a ``ProfileWorker``.
 
     The two processes share this one's torch threads: OpenMP threads that outnumber the cores spin
-    against each other (a forward ran 30x slower with 2 + 2 threads on 2 cores)."""
+    against each other (with 2 + 2 threads on 2 cores a TTSA forward took 134 ms instead of 3.3 ms)."""
     threads = torch.get_num_threads()
     share = max(1, threads // 2)
-    worker = ProfileWorker(policy.model, share)
+    worker = profile_worker.shared_worker()
+    done = False
     torch.set_num_threads(share)
     try:
-        mirrored = MirroredPolicy(policy, worker)
+        worker.begin(policy.model, share)
+        mirrored = profile_worker.MirroredPolicy(policy, worker)
         stats = run_episodes(mirrored, scenario, preset, episodes, seed, progress=progress)
         result, actions = worker.finish()
+        done = True
     finally:
         torch.set_num_threads(threads)
-        worker.close()
-    check_same_actions(mirrored.actions, actions, name)
+        if not done:  # a failed or interrupted session ends the worker
+            profile_worker.discard(worker)
+    profile_worker.check_same_actions(mirrored.actions, actions, name)
     return result, stats

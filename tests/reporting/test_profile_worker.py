@@ -64,8 +64,9 @@ def test_rollout_actions_that_differ_from_the_profiled_forwards_are_an_error(tts
 
 
 def test_a_worker_that_dies_is_a_one_line_error(ttsa):
-    worker = profile_worker.ProfileWorker(ttsa, 1)
+    worker = profile_worker.ProfileWorker()
     try:
+        worker.begin(ttsa, 1)
         worker.reset(0)
         worker._proc.kill()
         worker._proc.wait()
@@ -77,29 +78,54 @@ def test_a_worker_that_dies_is_a_one_line_error(ttsa):
         worker.close()
 
 
-def test_an_error_inside_the_worker_reaches_the_parent(ttsa):
-    worker = profile_worker.ProfileWorker(ttsa, 1)
+def test_an_error_inside_the_worker_reaches_the_parent_and_ends_it(ttsa):
+    worker = profile_worker.ProfileWorker()
     try:
+        worker.begin(ttsa, 1)
         worker.reset(0)
         worker.observe({"bev": "not an image"})  # the worker's forward fails on it
         with pytest.raises(RuntimeError, match="the profiling worker process failed:\n(.|\n)*Traceback"):
             worker.finish()
+        assert worker._proc.wait(timeout=10) == 0  # a failed session ends the worker
     finally:
         worker.close()
 
 
 def test_closing_a_waiting_worker_ends_it_cleanly(ttsa):
-    worker = profile_worker.ProfileWorker(ttsa, 1)
+    worker = profile_worker.ProfileWorker()
+    worker.begin(ttsa, 1)
     worker.reset(0)
     worker.close()
     assert worker._proc.returncode == 0
 
 
+def test_one_worker_serves_session_after_session_and_a_dead_one_is_replaced(ttsa):
+    first = rollout(ttsa, overlap=True)
+    worker = profile_worker.shared_worker()
+    again = rollout(ttsa, overlap=True)
+    assert again.result == first.result and again.episodes == first.episodes
+    handle = ttsa.register_forward_hook(lambda module, args, q: -q)  # the session ends, the check fails
+    try:
+        with pytest.raises(SpikeprofError, match="chose action"):
+            rollout(ttsa, overlap=True)
+    finally:
+        handle.remove()
+    assert profile_worker.shared_worker() is worker and worker._proc.poll() is None
+    worker._proc.kill()
+    worker._proc.wait()
+    assert rollout(ttsa, overlap=True).result == first.result
+    assert profile_worker.shared_worker() is not worker
+
+
 def test_only_networks_of_nets_build_can_be_overlapped():
     plain = torch.nn.Linear(2, 2)
     assert not profile_worker.can_rebuild(plain)
-    with pytest.raises(SpikeprofError, match="can only rebuild networks of spikeprof.nets.build, not Linear"):
-        profile_worker.ProfileWorker(plain, 1)
+    worker = profile_worker.ProfileWorker()
+    try:
+        with pytest.raises(SpikeprofError, match="only rebuild networks of spikeprof.nets.build, not Linear"):
+            worker.begin(plain, 1)
+    finally:
+        worker.close()
 
 
 def test_overlap_on_a_gpu_device_is_refused(ttsa):
