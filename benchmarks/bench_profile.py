@@ -15,6 +15,13 @@ same seeded episodes: the profiled one includes the profiler's set-up, its folds
 result (``prof.result()``), not only the slower forwards. Also printed: the forward alone, and the
 rest of the profiler's cost (set-up, folds, result) per decision.
 
+Then ``spikeprof profile``'s rollouts against ``spikeprof evaluate``'s as a user runs them
+(``--cli-episodes``, default 20, torch's default threads), wall time: ``evaluate`` ("plain", and
+"plain/2" with half the threads, as the overlapped rollout keeps), ``profile_rollouts`` counting
+in this process ("in-process") and in the worker process ("overlapped", ``profile_worker``); the
+overhead is against the faster of the two plain runs. Each overlapped run starts its worker
+(~2 s of imports, beside the rollout), as a ``spikeprof profile`` of one checkpoint does.
+
     python benchmarks/bench_profile.py --episodes 1 --repeats 2
 """
 
@@ -30,6 +37,7 @@ import spikeprof
 from spikeprof import checkpoint, nets
 from spikeprof.nets.encoding import seed_encoders
 from spikeprof.profiler import profile
+from spikeprof.reporting import profile_worker
 from spikeprof.reporting.net_rules import MODULE_RULES
 from spikeprof.reporting.rollouts import profile_rollouts
 from spikeprof.rl.rollout import greedy_policy, run_episodes
@@ -82,6 +90,8 @@ def cli_rollouts(model, scenario, preset, episodes, seed, mode: str, threads: in
     ``threads`` torch threads; "plain/2": half of them, as the overlapped rollout keeps) or ``spikeprof
     profile``'s (``profile_rollouts``: "in-process" or "overlapped"), env creation included."""
     torch.set_num_threads(max(1, threads // 2) if mode == "plain/2" else threads)
+    if mode == "overlapped":  # a cold start, as in a `spikeprof profile` of one checkpoint
+        profile_worker.discard(profile_worker.shared_worker())
     wall, cpu = time.perf_counter(), CLOCK()
     if mode.startswith("plain"):
         policy = greedy_policy(model, seed=seed)
