@@ -7,9 +7,10 @@ overlap=True)`` plays the episodes as ``evaluate`` does, acting with a plain for
 and sends every episode start and every observation to a worker process that holds a copy of the
 model (in eval mode, its rate encoders seeded the same way) and runs the same greedy forward under
 ``profile()``. The worker's forwards are the rollout's: same weights, same observations, same
-encoder streams, same order, so its counts are the ones an in-process profile would give, and the
-worker checks it: it returns the action of every profiled forward, and the rollout's actions must
-equal them (else ``SpikeprofError``: the profiled forward would not describe the rollout).
+encoder streams, same order, so its counts are the ones an in-process profile would give. The
+parent checks it: the worker returns the action of every profiled forward, and the rollout's
+actions must equal them (else ``SpikeprofError``: the profiled forward would not describe the
+rollout).
 
 The worker is a fresh interpreter (``subprocess``, POSIX: a socket pair; not multiprocessing's
 spawn, which would re-run the caller's ``__main__``) with the parent's environment. One worker
@@ -53,10 +54,14 @@ def usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
-def _put(conn: Connection, message: Any) -> None:
+def _pickled(message: Any) -> bytes:
     # Plain pickle: Connection.send's pickler would pass tensors as shared-memory handles, which need
     # multiprocessing's own process start.
-    conn.send_bytes(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
+    return pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def _put(conn: Connection, message: Any) -> None:
+    conn.send_bytes(_pickled(message))
 
 
 def _get(conn: Connection) -> Any:
@@ -183,7 +188,7 @@ class ProfileWorker:
     def _send(self, message: Any) -> None:
         if self._broken or self._conn.poll():  # it failed (the only early answer): say why now
             self._raise(self._answer())
-        self._queue.put(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
+        self._queue.put(_pickled(message))
 
     def reset(self, seed: int) -> None:
         self._send(("reset", seed))

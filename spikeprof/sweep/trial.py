@@ -205,7 +205,7 @@ def _profile(spec: SweepSpec, trial: Trial, folder: Path, cpus: int) -> bool:
     model, info = checkpoint.load(folder / "model.pt", map_location="cpu")
     run = profile_rollouts(model, name=trial.name, scenario=spec.scenario, preset=info["preset"],
                            episodes=spec.episodes, seed=spec.episode_seed, device="cpu", meta=info["meta"],
-                           overlap=cpus >= 2)  # the worker process takes a second CPU
+                           overlap=None if cpus >= 2 else False)  # a worker process takes a second CPU
     (folder / PROFILE).mkdir(exist_ok=True)
     run_info = {"seed": spec.episode_seed, "episodes": spec.episodes, "env": spec.scenario,
                 "checkpoints": [str(folder / "model.pt")]}

@@ -3,6 +3,8 @@ in-process profiler's, and any disagreement or failure is an error, never other 
 
 from __future__ import annotations
 
+import contextlib
+
 import pytest
 import torch
 
@@ -52,51 +54,53 @@ def test_overlap_restores_the_thread_count_and_leaves_no_worker(ttsa):
         torch.set_num_threads(before)
 
 
-def test_rollout_actions_that_differ_from_the_profiled_forwards_are_an_error(ttsa):
-    # A hook on the parent's model changes its actions; the worker's rebuilt copy has no hook, so its
-    # counts would describe forwards the rollout did not take.
-    handle = ttsa.register_forward_hook(lambda module, args, q: -q)
+@contextlib.contextmanager
+def flipped_actions(model):
+    """A hook on the rollout's model that changes its actions; a worker's rebuilt copy has no hook."""
+    handle = model.register_forward_hook(lambda module, args, q: -q)
     try:
-        with pytest.raises(SpikeprofError, match=r"at decision 0 the profiled forward chose action \d, the"):
-            rollout(ttsa, overlap=True)
+        yield
     finally:
         handle.remove()
 
 
-def test_a_worker_that_dies_is_a_one_line_error(ttsa):
+@pytest.fixture
+def session(ttsa):
+    """A private worker (not the shared one) in a session on ``ttsa``, after its first episode start."""
     worker = profile_worker.ProfileWorker()
     try:
         worker.begin(ttsa, 1)
         worker.reset(0)
-        worker._proc.kill()
-        worker._proc.wait()
-        with pytest.raises(SpikeprofError, match=r"stopped without an answer \(exit code -9\)"):
-            for _ in range(100):  # the socket may take a few sends to report the broken pipe
-                worker.observe({})
-            worker.finish()
+        yield worker
     finally:
         worker.close()
 
 
-def test_an_error_inside_the_worker_reaches_the_parent_and_ends_it(ttsa):
-    worker = profile_worker.ProfileWorker()
-    try:
-        worker.begin(ttsa, 1)
-        worker.reset(0)
-        worker.observe({"bev": "not an image"})  # the worker's forward fails on it
-        with pytest.raises(RuntimeError, match="the profiling worker process failed:\n(.|\n)*Traceback"):
-            worker.finish()
-        assert worker._proc.wait(timeout=10) == 0  # a failed session ends the worker
-    finally:
-        worker.close()
+def test_rollout_actions_that_differ_from_the_profiled_forwards_are_an_error(ttsa):
+    # The worker's counts would describe forwards the rollout did not take.
+    with flipped_actions(ttsa), pytest.raises(SpikeprofError, match=r"decision 0 the profiled forward chose"):
+        rollout(ttsa, overlap=True)
 
 
-def test_closing_a_waiting_worker_ends_it_cleanly(ttsa):
-    worker = profile_worker.ProfileWorker()
-    worker.begin(ttsa, 1)
-    worker.reset(0)
-    worker.close()
-    assert worker._proc.returncode == 0
+def test_a_worker_that_dies_is_a_one_line_error(session):
+    session._proc.kill()
+    session._proc.wait()
+    with pytest.raises(SpikeprofError, match=r"stopped without an answer \(exit code -9\)"):
+        for _ in range(100):  # the socket may take a few sends to report the broken pipe
+            session.observe({})
+        session.finish()
+
+
+def test_an_error_inside_the_worker_reaches_the_parent_and_ends_it(session):
+    session.observe({"bev": "not an image"})  # the worker's forward fails on it
+    with pytest.raises(RuntimeError, match="the profiling worker process failed:\n(.|\n)*Traceback"):
+        session.finish()
+    assert session._proc.wait(timeout=10) == 0  # a failed session ends the worker
+
+
+def test_closing_a_waiting_worker_ends_it_cleanly(session):
+    session.close()
+    assert session._proc.returncode == 0
 
 
 def test_one_worker_serves_session_after_session_and_a_dead_one_is_replaced(ttsa):
@@ -104,12 +108,8 @@ def test_one_worker_serves_session_after_session_and_a_dead_one_is_replaced(ttsa
     worker = profile_worker.shared_worker()
     again = rollout(ttsa, overlap=True)
     assert again.result == first.result and again.episodes == first.episodes
-    handle = ttsa.register_forward_hook(lambda module, args, q: -q)  # the session ends, the check fails
-    try:
-        with pytest.raises(SpikeprofError, match="chose action"):
-            rollout(ttsa, overlap=True)
-    finally:
-        handle.remove()
+    with flipped_actions(ttsa), pytest.raises(SpikeprofError, match="chose action"):
+        rollout(ttsa, overlap=True)  # the session ends normally, then the check fails
     assert profile_worker.shared_worker() is worker and worker._proc.poll() is None
     worker._proc.kill()
     worker._proc.wait()
