@@ -107,6 +107,7 @@ def cli_rollouts(model, scenario, preset, episodes, seed, mode: str, threads: in
 
 
 CLI_MODES = ("plain", "plain/2", "in-process", "overlapped")
+OVERHEAD_TARGET = 5.0  # %, issue 12: profiler overhead on a rollout, every variant
 
 
 def cli_overhead(variants, args, threads: int) -> None:
@@ -120,6 +121,7 @@ def cli_overhead(variants, args, threads: int) -> None:
     )
     print(f"{'variant':10s} {'decisions':>9s} " + " ".join(f"{m + ' s':>18s}" for m in CLI_MODES)
           + f" {'in-process':>11s} {'overlapped':>11s} same-episodes")
+    verdicts = []
     for variant in variants:
         model, _ = build(variant, args.scenario, args.preset, args.checkpoints)
         cli_rollouts(model, args.scenario, args.preset, 1, args.seed, "overlapped", threads)  # warm-up
@@ -135,6 +137,9 @@ def cli_overhead(variants, args, threads: int) -> None:
         overheads = " ".join(f"{100 * (best[m][0] - plain) / plain:10.1f}%" for m in CLI_MODES[2:])
         same = "yes" if all(best[m][2] == best["plain"][2] for m in CLI_MODES) else "NO"
         print(f"{variant:10s} {n:9d} {cells} {overheads} {same}")
+        overlapped = 100 * (best["overlapped"][0] - plain) / plain
+        verdicts.append(f"{variant} {'met' if overlapped <= OVERHEAD_TARGET else 'NOT met'}")
+    print(f"overlapped overhead target <= {OVERHEAD_TARGET:g} % (issue 12): {', '.join(verdicts)}")
     torch.set_num_threads(1)
 
 
