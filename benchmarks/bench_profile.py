@@ -36,9 +36,8 @@ import torch
 import spikeprof
 from spikeprof import checkpoint, nets
 from spikeprof.nets.encoding import seed_encoders
-from spikeprof.profiler import profile
 from spikeprof.reporting import profile_worker
-from spikeprof.reporting.net_rules import MODULE_RULES
+from spikeprof.reporting.net_rules import profile_net
 from spikeprof.reporting.rollouts import profile_rollouts
 from spikeprof.rl.rollout import greedy_policy, run_episodes
 
@@ -77,7 +76,7 @@ def timed_rollouts(model, scenario, preset, episodes, seed, profiled: bool, env)
     policy = TimedPolicy(greedy_policy(model, seed=seed))
     start = CLOCK()
     if profiled:
-        with profile(model, sequence="forward", module_rules=MODULE_RULES) as prof:
+        with profile_net(model) as prof:
             stats = run_episodes(policy, scenario, preset, episodes, seed, env=env)
         prof.result()  # the folds and the result are part of what profiling costs
     else:
@@ -134,11 +133,11 @@ def cli_overhead(variants, args, threads: int) -> None:
         n = sum(ep.length for ep in best["plain"][2])
         plain = min(best["plain"][0], best["plain/2"][0])
         cells = " ".join(f"{best[m][0]:8.2f} ({best[m][1]:6.2f})" for m in CLI_MODES)
-        overheads = " ".join(f"{100 * (best[m][0] - plain) / plain:10.1f}%" for m in CLI_MODES[2:])
+        overhead = {m: 100 * (best[m][0] - plain) / plain for m in CLI_MODES[2:]}
         same = "yes" if all(best[m][2] == best["plain"][2] for m in CLI_MODES) else "NO"
-        print(f"{variant:10s} {n:9d} {cells} {overheads} {same}")
-        overlapped = 100 * (best["overlapped"][0] - plain) / plain
-        verdicts.append(f"{variant} {'met' if overlapped <= OVERHEAD_TARGET else 'NOT met'}")
+        percents = " ".join(f"{v:10.1f}%" for v in overhead.values())
+        print(f"{variant:10s} {n:9d} {cells} {percents} {same}")
+        verdicts.append(f"{variant} {'met' if overhead['overlapped'] <= OVERHEAD_TARGET else 'NOT met'}")
     print(f"overlapped overhead target <= {OVERHEAD_TARGET:g} % (issue 12): {', '.join(verdicts)}")
     torch.set_num_threads(1)
 
@@ -160,7 +159,7 @@ def collect_observations(model, scenario, preset, seed, env, limit):
 def spikeprof_counts(model, observations, seed):
     seed_encoders(model, seed)
     start = CLOCK()
-    with torch.no_grad(), profile(model, sequence="forward", module_rules=MODULE_RULES) as prof:
+    with torch.no_grad(), profile_net(model) as prof:
         for obs in observations:
             model(obs)
         result = prof.result()

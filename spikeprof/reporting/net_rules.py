@@ -12,7 +12,7 @@ from torch import nn
 
 from spikeprof.nets.attention import TokenBatchNorm
 from spikeprof.nets.encoding import BernoulliRateEncoder
-from spikeprof.profiler import leaves, rules
+from spikeprof.profiler import Profiler, leaves, profile, rules
 
 
 def rate_encoder_counts(encoder: BernoulliRateEncoder, image: torch.Tensor) -> dict[str, tuple[int, int]]:
@@ -30,3 +30,9 @@ MODULE_RULES: dict[type[nn.Module], object] = {
     TokenBatchNorm: leaves.BATCH_NORM,  # reshapes around BatchNorm1d's arithmetic only
     BernoulliRateEncoder: rate_encoder_counts,
 }
+
+
+def profile_net(model: nn.Module) -> Profiler:
+    """The profiler as rollouts run it on spikeprof's nets: these module rules, and ``"forward"``
+    sequences (the nets run every neuron's T steps inside one forward)."""
+    return profile(model, sequence="forward", module_rules=MODULE_RULES)

@@ -96,8 +96,7 @@ def _serve(conn: Connection, spec: tuple, threads: int, fused: bool) -> bool:
         import torch
 
         from spikeprof.nets import build_from_config, lif_kernels
-        from spikeprof.profiler import profile
-        from spikeprof.reporting.net_rules import MODULE_RULES
+        from spikeprof.reporting.net_rules import profile_net
         from spikeprof.rl.rollout import greedy_policy
 
         torch.set_num_threads(threads)
@@ -107,7 +106,7 @@ def _serve(conn: Connection, spec: tuple, threads: int, fused: bool) -> bool:
         model.load_state_dict(state)
         policy = greedy_policy(model)  # reseeded by every episode's "reset"
         actions: list[int] = []
-        with profile(policy.model, sequence="forward", module_rules=MODULE_RULES) as prof:
+        with profile_net(policy.model) as prof:
             while (message := _get(conn))[0] != "end":
                 kind, value = message
                 if kind == "obs":

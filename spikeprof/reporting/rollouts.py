@@ -9,10 +9,10 @@ import torch
 from torch import nn
 
 from spikeprof.errors import SpikeprofError
-from spikeprof.profiler import ProfileResult, profile
+from spikeprof.profiler import ProfileResult
 from spikeprof.profiler.energy.models import parameter_bytes
 from spikeprof.reporting import profile_worker
-from spikeprof.reporting.net_rules import MODULE_RULES
+from spikeprof.reporting.net_rules import profile_net
 from spikeprof.rl.rollout import EpisodeStats, greedy_policy, run_episodes, summarize
 
 
@@ -85,8 +85,7 @@ def profile_rollouts(
         if overlap:
             result, stats = _profile_in_worker(policy, name, scenario, preset, episodes, seed, progress)
         else:
-            # spikeprof's nets run every neuron's T steps inside one forward: "forward" sequences.
-            with profile(policy.model, sequence="forward", module_rules=MODULE_RULES) as prof:
+            with profile_net(policy.model) as prof:
                 stats = run_episodes(policy, scenario, preset, episodes, seed, progress=progress)
             result = prof.result()
     finally:
@@ -115,7 +114,8 @@ def _profile_in_worker(policy, name: str, scenario: str, preset: str, episodes: 
     """The episodes played with ``policy``'s plain forwards, counted by a ``ProfileWorker``.
 
     The two processes share this one's torch threads: OpenMP threads that outnumber the cores spin
-    against each other (with 2 + 2 threads on 2 cores a TTSA forward took 134 ms instead of 3.3 ms)."""
+    against each other (2 + 2 threads on 2 cores: one conv2d call took 11 ms, a TTSA forward 134 ms under
+    cProfile, against 3.3 ms plain)."""
     threads = torch.get_num_threads()
     share = max(1, threads // 2)
     worker = profile_worker.shared_worker()
