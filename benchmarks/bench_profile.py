@@ -19,8 +19,11 @@ Then ``spikeprof profile``'s rollouts against ``spikeprof evaluate``'s as a user
 (``--cli-episodes``, default 20, torch's default threads), wall time: ``evaluate`` ("plain", and
 "plain/2" with half the threads, as the overlapped rollout keeps), ``profile_rollouts`` counting
 in this process ("in-process") and in the worker process ("overlapped", ``profile_worker``); the
-overhead is against the faster of the two plain runs. Each overlapped run starts its worker
-(~2 s of imports, beside the rollout), as a ``spikeprof profile`` of one checkpoint does.
+overhead is against the faster of the two plain runs of the same repeat. Each overlapped run starts
+its worker (~2 s of imports, beside the rollout), as a ``spikeprof profile`` of one checkpoint does.
+``--cli-repeats`` paired repeats, their order rotated; the verdict on the 5 % target is the median
+of the repeats' overheads, printed with a distribution-free 95 % interval of the median (order
+statistics), beside the same statistic between the two plain runs (the machine's noise floor).
 
     python benchmarks/bench_profile.py --episodes 1 --repeats 2
 """
@@ -29,7 +32,9 @@ from __future__ import annotations
 
 import argparse
 import time
+from math import comb
 from pathlib import Path
+from statistics import median
 
 import torch
 
@@ -109,36 +114,66 @@ CLI_MODES = ("plain", "plain/2", "in-process", "overlapped")
 OVERHEAD_TARGET = 5.0  # %, issue 12: profiler overhead on a rollout, every variant
 
 
+def median_interval(values: list[float], level: float = 0.95) -> tuple[float, float, float, float]:
+    """(median, low, high, coverage): the sample median and a distribution-free interval for the true
+    median from order statistics, of coverage >= ``level`` (or, with too few values, the whole range
+    and its lower coverage)."""
+    xs, n = sorted(values), len(values)
+    # The largest k with P(Binomial(n, 1/2) < k) <= (1 - level) / 2: [x_(k), x_(n-k+1)] covers the median.
+    k, tail = 0, 0.0
+    while k < n // 2 and tail + comb(n, k) / 2**n <= (1 - level) / 2:
+        tail += comb(n, k) / 2**n
+        k += 1
+    if k == 0:  # too few values for ``level``: the range, covering with 1 - 2 / 2^n
+        k, tail = 1, 1 / 2**n
+    return median(xs), xs[k - 1], xs[n - k], 1 - 2 * tail
+
+
 def cli_overhead(variants, args, threads: int) -> None:
-    """Wall-time overhead of ``spikeprof profile``'s rollouts over ``evaluate``'s, both ways of counting,
-    against the faster of the two plain runs."""
+    """Wall-time overhead of ``spikeprof profile``'s rollouts over ``evaluate``'s, both ways of counting.
+
+    Paired repeats: each repeat runs the four modes back to back, its order rotated from one repeat to
+    the next (a machine that slows down over minutes then weighs on every mode alike), and its overhead
+    is against that repeat's faster plain run. The median of the repeats' overheads, with its 95 %
+    interval, decides the target; "plain/2 vs plain" is the same statistic between two runs that do
+    the same work, the noise floor of this machine."""
     print(
         f"\nspikeprof profile's rollouts (profile_rollouts) vs evaluate's, {args.cli_episodes} episodes, "
         f"torch's default {threads} thread(s) (plain/2: {max(1, threads // 2)}), wall time incl. env "
-        f"creation and the worker's start, best of {args.repeats} (CPU s of this process in brackets); "
-        "overhead against the faster plain run:"
+        f"creation and the worker's start; {args.cli_repeats} paired repeats in rotated order; median "
+        "s per mode, then the overhead against each repeat's faster plain run: median [interval of "
+        f"the median, coverage {100 * median_interval(list(range(args.cli_repeats)))[3]:.0f} %]:"
     )
-    print(f"{'variant':10s} {'decisions':>9s} " + " ".join(f"{m + ' s':>18s}" for m in CLI_MODES)
-          + f" {'in-process':>11s} {'overlapped':>11s} same-episodes")
+    print(f"{'variant':10s} {'decisions':>9s} " + " ".join(f"{m + ' s':>11s}" for m in CLI_MODES)
+          + f" {'plain/2 vs plain':>24s} {'in-process':>24s} {'overlapped':>24s} same-episodes")
     verdicts = []
     for variant in variants:
         model, _ = build(variant, args.scenario, args.preset, args.checkpoints)
         cli_rollouts(model, args.scenario, args.preset, 1, args.seed, "overlapped", threads)  # warm-up
         runs = {mode: [] for mode in CLI_MODES}
         where = (args.scenario, args.preset, args.cli_episodes, args.seed)
-        for _ in range(args.repeats):
-            for mode in CLI_MODES:
+        for repeat in range(args.cli_repeats):
+            shift = repeat % len(CLI_MODES)
+            for mode in CLI_MODES[shift:] + CLI_MODES[:shift]:
                 runs[mode].append(cli_rollouts(model, *where, mode, threads))
-        best = {mode: min(runs[mode], key=lambda r: r[0]) for mode in CLI_MODES}
-        n = sum(ep.length for ep in best["plain"][2])
-        plain = min(best["plain"][0], best["plain/2"][0])
-        cells = " ".join(f"{best[m][0]:8.2f} ({best[m][1]:6.2f})" for m in CLI_MODES)
-        overhead = {m: 100 * (best[m][0] - plain) / plain for m in CLI_MODES[2:]}
-        same = "yes" if all(best[m][2] == best["plain"][2] for m in CLI_MODES) else "NO"
-        percents = " ".join(f"{v:10.1f}%" for v in overhead.values())
+        plain = [min(a[0], b[0]) for a, b in zip(runs["plain"], runs["plain/2"], strict=True)]
+        overheads = {
+            "plain/2 vs plain": [100 * (b[0] - a[0]) / a[0] for a, b in zip(runs["plain"], runs["plain/2"],
+                                                                             strict=True)],
+            **{m: [100 * (r[0] - p) / p for r, p in zip(runs[m], plain, strict=True)] for m in CLI_MODES[2:]},
+        }
+        n = sum(ep.length for ep in runs["plain"][0][2])
+        cells = " ".join(f"{median(r[0] for r in runs[m]):11.2f}" for m in CLI_MODES)
+        stats = {name: median_interval(v) for name, v in overheads.items()}
+        percents = " ".join(f"{mid:+7.1f}% [{lo:+6.1f}, {hi:+6.1f}]" for mid, lo, hi, _ in stats.values())
+        same = "yes" if all(r[2] == runs["plain"][0][2] for m in CLI_MODES for r in runs[m]) else "NO"
         print(f"{variant:10s} {n:9d} {cells} {percents} {same}")
-        verdicts.append(f"{variant} {'met' if overhead['overlapped'] <= OVERHEAD_TARGET else 'NOT met'}")
-    print(f"overlapped overhead target <= {OVERHEAD_TARGET:g} % (issue 12): {', '.join(verdicts)}")
+        mid, _, high, _ = stats["overlapped"]
+        verdict = "met" if mid <= OVERHEAD_TARGET else "NOT met"
+        if mid <= OVERHEAD_TARGET < high:
+            verdict += f" (interval up to {high:+.1f} %)"
+        verdicts.append(f"{variant} {verdict}")
+    print(f"overlapped overhead target <= {OVERHEAD_TARGET:g} % (issue 12), median: {', '.join(verdicts)}")
     torch.set_num_threads(1)
 
 
@@ -212,6 +247,8 @@ def main() -> None:
     )
     parser.add_argument("--cli-episodes", type=int, default=20,
                         help="Episodes of the profile-vs-evaluate table (profile's default: 20); 0: skip.")
+    parser.add_argument("--cli-repeats", type=int, default=9,
+                        help="Paired repeats of the profile-vs-evaluate table (9: a 96 %% median interval).")
     args = parser.parse_args()
     default_threads = torch.get_num_threads()
     torch.set_num_threads(1)  # steadier timings on a shared machine
