@@ -14,15 +14,15 @@ PACKAGE = Path(__file__).resolve().parents[1] / "spikeprof"
 
 # wing -> the spikeprof modules or packages it may import (besides itself); keep in step with ARCHITECTURE.md
 ALLOWED = {
-    "profiler": {"errors", "files"},
-    "sim": {"errors", "files"},
-    "nets": {"errors", "files", "sim.actions"},
+    "profiler": {"errors", "files", "cbuild"},
+    "sim": {"errors", "files", "cbuild"},
+    "nets": {"errors", "files", "cbuild", "sim.actions"},
     "rl": {"errors", "files", "sim", "nets"},
     "reporting": {"errors", "files", "profiler", "sim", "nets", "rl"},
     "sweep": {"errors", "files", "profiler", "sim", "nets", "rl", "reporting"},
     "cli": {"errors", "files", "profiler", "sim", "nets", "rl", "reporting", "sweep"},
 }
-FLAT = {"__init__.py", "errors.py", "files.py", "energy.py", "envs.py", "checkpoint.py"}
+FLAT = {"__init__.py", "errors.py", "files.py", "cbuild.py", "energy.py", "envs.py", "checkpoint.py"}
 
 
 def _spikeprof_imports(path: Path) -> set[str]:

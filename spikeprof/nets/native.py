@@ -1,12 +1,11 @@
-"""Small C kernels (``c_kernels.SOURCE``), compiled on first use (``cc``) and loaded with ctypes:
-TTSA's attention map, the LIF neurons' multi-step recurrence and the Bernoulli rate encoder.
+"""Small C kernels (``c_kernels.SOURCE``), compiled on first use and loaded with ctypes
+(``spikeprof.cbuild``): TTSA's attention map, the LIF neurons' multi-step recurrence and the
+Bernoulli rate encoder.
 
 ``lib()`` returns the loaded library, or None when there is no C compiler, the build fails, or
-``SPIKEPROF_NATIVE=0``; callers then take their pure-PyTorch reference paths. The shared object
-is cached in ``$XDG_CACHE_HOME/spikeprof`` (else ``~/.cache/spikeprof``) under a name that hashes
-the source, the compiler's version, the flags and the CPU, so a build is made once per machine
-(about 0.5 s) and a cached ``-march=native`` build never runs on another CPU. ctypes releases
-the GIL during a call, so several threads can run kernels on disjoint batch-heads at once.
+``SPIKEPROF_NATIVE=0``; callers then take their pure-PyTorch reference paths. A build is made once
+per machine and cached (see ``cbuild``). ctypes releases the GIL during a call, so several threads
+can run kernels on disjoint batch-heads at once.
 
 The vector code has three branches, picked by the compiler's target: AVX-512 (16 float lanes in
 one register), AVX2 + FMA (two 8-lane halves) and a portable one-lane-at-a-time version; all do
@@ -44,17 +43,13 @@ compares them with the pixels' thresholds in the same pass (``encoding`` checks 
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import platform
-import subprocess
-import tempfile
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import torch
 
+from spikeprof import cbuild
 from spikeprof.nets.c_kernels import SOURCE
 
 _POOL: ThreadPoolExecutor | None = None
@@ -100,35 +95,7 @@ def split_run(kernel, total: int, args: tuple, work_floats: int = 0, grain: int 
     list(_POOL.map(one, range(parts)))
 
 
-_FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-shared", "-fPIC")
-_LIB: ctypes.CDLL | None = None
-_TRIED = False
-
-
-def _cpu_tag() -> str:
-    """What ``-march=native`` depends on: the CPU's feature flags (Linux), else its name."""
-    try:
-        with open("/proc/cpuinfo") as handle:
-            for line in handle:
-                if line.startswith(("flags", "Features")):  # x86, ARM
-                    return line
-    except OSError:
-        pass
-    return f"{platform.machine()} {platform.processor()}"
-
-
-def _build(cc: str, target: Path, extra_flags: Sequence[str] = ()) -> None:
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-        src, so = Path(tmp) / "kernel.c", Path(tmp) / "kernel.so"
-        src.write_text(SOURCE)
-        command = [cc, *_FLAGS, *extra_flags, "-o", str(so), str(src), "-lm"]
-        subprocess.run(command, check=True, capture_output=True, timeout=120)
-        os.replace(so, target)  # atomic: a concurrent build leaves one whole file
-
-
-def _load(path: Path) -> ctypes.CDLL:
-    loaded = ctypes.CDLL(str(path))
+def _declare(loaded: ctypes.CDLL) -> None:
     i, f, p = ctypes.c_int, ctypes.c_float, ctypes.c_void_p
     loaded.ttsa_forward.argtypes = [i] * 5 + [p] * 3 + [f, f, f, i, p, p, i, i]
     loaded.ttsa_backward.argtypes = [i] * 5 + [p] * 4 + [f, f, f, i, f, p, p, p, p, i, i]
@@ -138,34 +105,24 @@ def _load(path: Path) -> ctypes.CDLL:
     loaded.lif_backward.argtypes = [i, i, n] + [p] * 4 + [f] * 4 + [p, n, n]
     for kernel in ("ttsa_forward", "ttsa_backward", "rate_encode_u8", "lif_forward", "lif_backward"):
         getattr(loaded, kernel).restype = None
-    return loaded
+
+
+_LIB: ctypes.CDLL | None = None
+_TRIED = False
 
 
 def build_with(extra_flags: Sequence[str], target: Path) -> ctypes.CDLL:
     """The kernels compiled with ``extra_flags`` after the usual ones (``-mno-avx512f``: the AVX2
     branch on an AVX-512 CPU) into ``target`` and loaded; for tests of each vector branch.
     Raises ``OSError`` / ``subprocess.SubprocessError`` where it cannot be built."""
-    _build(os.environ.get("CC", "cc"), target, tuple(extra_flags))
-    return _load(target)
+    cbuild.build(SOURCE, target, tuple(extra_flags))
+    return cbuild.load_built(target, _declare)
 
 
 def lib() -> ctypes.CDLL | None:
     """The compiled kernels (built and cached on first call), or None where they cannot be built."""
     global _LIB, _TRIED
-    if _TRIED:
-        return _LIB
-    _TRIED = True
-    if os.environ.get("SPIKEPROF_NATIVE", "1") == "0":
-        return None
-    cc = os.environ.get("CC", "cc")
-    try:
-        version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-        key = hashlib.sha256("\0".join((SOURCE, version, *_FLAGS, _cpu_tag())).encode()).hexdigest()[:16]
-        cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "spikeprof"
-        target = cache / f"ttsa-{key}.so"
-        if not target.is_file():
-            _build(cc, target)
-        _LIB = _load(target)
-    except (OSError, subprocess.SubprocessError):
-        return None
+    if not _TRIED:
+        _TRIED = True
+        _LIB = cbuild.load("ttsa", SOURCE, _declare)
     return _LIB

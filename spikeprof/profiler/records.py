@@ -14,7 +14,7 @@ class MatmulKey(NamedTuple):
     a_role: int
     b_role: int
     shape: tuple[int, int, int, int]  # batch, m, k, n
-    a_form: str  # "copy" or "reduced"
+    a_form: str  # "copy", "reduced" or "native" (see synaptic._side)
     b_form: str
     a_dtype: object
     b_dtype: object

@@ -37,6 +37,7 @@ from math import prod
 
 import torch
 
+from spikeprof.profiler import nonzero
 from spikeprof.profiler.records import ConvKey, MatmulKey, OpBytes, SynapticRecord
 
 FLOAT32_EXACT = 2**24  # float32 sums of 0/1 values are exact below this many elements
@@ -100,8 +101,13 @@ def _sum(t: torch.Tensor, dim, per_output: int) -> torch.Tensor:
 
 
 def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int, ...] | None, hot: bool):
-    """(role, pending value, form) of one operand: the ``|x|`` copy ("copy"), or for a large operand
-    ``(bad, non-zeros summed over dims)`` computed now ("reduced"); ``dims=None``: over all."""
+    """(role, pending value, form) of one operand: ``[bad, non-zeros over dims...]`` in one read of
+    ``x`` ("native": ``nonzero.count``), else the ``|x|`` copy ("copy") or for a large operand ``(bad,
+    non-zeros over dims)`` now ("reduced"); ``dims=None``: all. ``hot=False``: keep a copy (masks)."""
+    if hot and x is not None and classifier.param_spike(x) is None:
+        counted = nonzero.count(x, dims)
+        if counted is not None:
+            return INPUT, counted, "native"
     role, a = operand(x, classifier)
     if a is None or not hot or a.numel() < HOT_NUMEL:
         return role, a, "copy"
@@ -347,6 +353,10 @@ def _side_terms(pending: list, role: int, form: str, shape: tuple[int, ...], dim
     r = len(pending)
     if form == "reduced":
         return _stack([p[0] for p in pending]), _stack([p[1] for p in pending]), None
+    if form == "native":  # rows [bad, sums...] (``nonzero.count``)
+        rows = _stack(pending)
+        kept = () if dims is None else tuple(size for d, size in enumerate(shape) if d not in dims)
+        return rows[:, 0], rows[:, 1:].reshape(r, *kept), None
     flat = _stack(pending).reshape(r, -1)
     nz = flat.sign()
     if role == SPIKE_PARAM:

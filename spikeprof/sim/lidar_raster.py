@@ -32,17 +32,12 @@ normalising, as the authors' code does (their grid array is an integer array).
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import platform
-import subprocess
-import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
+from spikeprof import cbuild
 from spikeprof.errors import check_positive
 
 DECAY = 0.98  # per sampled point along a ray (Appendix B)
@@ -211,42 +206,23 @@ void lidar_raster(long hits, int K, const double *distance, const double *value,
 }
 """
 _LIB: object = None
+# Portable (no -march=native): the raster's double arithmetic in the order written.
+_FLAGS = ("-O2", "-ffp-contract=off", "-shared", "-fPIC")
 
 
-def _native():
-    """The compiled ``lidar_raster`` (built with ``cc`` on first use, cached like
-    ``spikeprof.nets.native``), or None: no compiler, a failed build, or ``SPIKEPROF_NATIVE=0``."""
-    global _LIB
-    if _LIB is None:
-        _LIB = False
-        if os.environ.get("SPIKEPROF_NATIVE", "1") != "0":
-            try:
-                _LIB = _build()
-            except (OSError, subprocess.SubprocessError):
-                pass
-    return _LIB or None
-
-
-def _build():
-    cc = os.environ.get("CC", "cc")
-    flags = ("-O2", "-ffp-contract=off", "-shared", "-fPIC")
-    version = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout
-    key = hashlib.sha256("\0".join((_SOURCE, version, *flags, platform.machine())).encode()).hexdigest()[:16]
-    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "spikeprof"
-    target = cache / f"lidar-{key}.so"
-    if not target.is_file():
-        target.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-            src, so = Path(tmp) / "lidar.c", Path(tmp) / "lidar.so"
-            src.write_text(_SOURCE)
-            subprocess.run([cc, *flags, "-o", str(so), str(src), "-lm"], check=True, capture_output=True,
-                           timeout=120)
-            os.replace(so, target)
-    lib = ctypes.CDLL(str(target))
+def _declare(lib: ctypes.CDLL) -> None:
     p, d = ctypes.c_void_p, ctypes.c_double
     lib.lidar_raster.argtypes = [ctypes.c_long, ctypes.c_int, p, p, p, p, p, d, d, ctypes.c_int, d, p]
     lib.lidar_raster.restype = None
-    return lib
+
+
+def _native():
+    """The compiled ``lidar_raster`` (``spikeprof.cbuild``: built on first use, cached), or None: no
+    compiler, a failed build, or ``SPIKEPROF_NATIVE=0``."""
+    global _LIB
+    if _LIB is None:
+        _LIB = cbuild.load("lidar", _SOURCE, _declare, flags=_FLAGS) or False
+    return _LIB or None
 
 
 def _rasterise_native(lib, grid, distance, value, cos, sin, decay, geometry: LidarGeometry) -> None:

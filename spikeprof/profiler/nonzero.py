@@ -1,0 +1,141 @@
+"""The spike test and the non-zero counts of one float32 CPU operand in a single read (a C kernel).
+
+``synaptic`` classifies every activation operand of a product or a convolution: is it a spike
+tensor (all non-zero magnitudes equal), and how many non-zeros does it hold, in total or per
+index of the dimensions a count needs (a convolution: per input position; a product of two
+possible spike operands: per inner index). The PyTorch path does that with a private ``|x|`` copy
+and several passes over it (sign, max, a multiply-add, sums). ``count(x, dims)`` does it in one
+read of ``x`` with no copy, for a contiguous float32 CPU tensor, and returns one float64 tensor:
+``[bad, sums...]``, ``bad`` 0.0 for a spike tensor and 1.0 otherwise, then the non-zero counts
+(exact integers) in the order of ``x`` with the summed dimensions ``dims`` (a contiguous range)
+removed. Those are the numbers the PyTorch path computes, so the counts do not depend on which
+path ran; tests compare the two.
+
+Anything else (other dtypes, devices, strides; a NaN or an infinity, whose spike test the PyTorch
+path decides; more than 2^31 elements; no C compiler; ``SPIKEPROF_NATIVE=0``) returns None: the
+caller takes the PyTorch path.
+
+Bit-level test (IEEE float32, exact): a magnitude is ``bits & 0x7fffffff``; non-zero iff that is
+non-zero; the largest magnitude is at least ``0x7f800000`` iff there is an infinity or a NaN; all
+non-zero magnitudes are equal iff the smallest non-zero one equals the largest. Integer min / max
+and counts vectorise (AVX2 here), and read each element once.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from math import prod
+
+import torch
+
+from spikeprof import cbuild
+
+SOURCE = r"""
+#include <stdint.h>
+#include <stdlib.h>
+
+/* One contiguous run of n magnitudes: its non-zeros; the largest magnitude, and the smallest
+   non-zero one less 1 (a zero wraps to the largest value, so a plain min skips it). */
+static uint32_t run_stats(const uint32_t *u, long n, uint32_t *mx_io, uint32_t *mn1_io)
+{
+    uint32_t mx = *mx_io, mn1 = *mn1_io, c = 0;
+    for (long k = 0; k < n; k++) {
+        uint32_t a = u[k] & 0x7fffffffu;
+        c += a != 0;
+        mx = a > mx ? a : mx;
+        uint32_t v = a - 1u;
+        mn1 = v < mn1 ? v : mn1;
+    }
+    *mx_io = mx; *mn1_io = mn1;
+    return c;
+}
+
+/* Non-zeros per column of a [q][r] block into cnt[r]; magnitudes as run_stats. */
+static void column_stats(const uint32_t *u, long q, long r, uint32_t *cnt, uint32_t *mx_io,
+                         uint32_t *mn1_io)
+{
+    uint32_t mx = *mx_io, mn1 = *mn1_io;
+    for (long k = 0; k < q; k++) {
+        const uint32_t *row = u + k * r;
+        for (long j = 0; j < r; j++) {
+            uint32_t a = row[j] & 0x7fffffffu;
+            cnt[j] += a != 0;
+            mx = a > mx ? a : mx;
+            uint32_t v = a - 1u;
+            mn1 = v < mn1 ? v : mn1;
+        }
+    }
+    *mx_io = mx; *mn1_io = mn1;
+}
+
+/* x: float32 [p][q][r], contiguous, fewer than 2^31 elements. out[1 + i*r + j] = non-zeros of
+   x[i][:][j]; out[0] = 1 if the non-zero magnitudes differ, else 0. Returns 0; -1 if x holds an
+   infinity or a NaN (out is then meaningless), -2 if out of memory. */
+int count_nonzero(const float *x, long p, long q, long r, double *out)
+{
+    const uint32_t *u = (const uint32_t *)x;
+    uint32_t mx = 0, mn1 = 0xffffffffu;
+    uint32_t *cnt = NULL;
+    if (r > 1 && !(cnt = malloc(r * sizeof(uint32_t)))) return -2;
+    for (long i = 0; i < p; i++) {
+        if (r == 1) {
+            out[1 + i] = (double)run_stats(u + i * q, q, &mx, &mn1);
+        } else {
+            for (long j = 0; j < r; j++) cnt[j] = 0;
+            column_stats(u + i * q * r, q, r, cnt, &mx, &mn1);
+            for (long j = 0; j < r; j++) out[1 + i * r + j] = (double)cnt[j];
+        }
+    }
+    free(cnt);
+    if (mx >= 0x7f800000u) return -1;
+    out[0] = (mx != 0 && mn1 + 1u != mx) ? 1.0 : 0.0;
+    return 0;
+}
+"""
+
+_MAX_NUMEL = 2**31 - 1  # the kernel's uint32 counts
+_LIB: ctypes.CDLL | None = None
+_TRIED = False
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    n, p = ctypes.c_long, ctypes.c_void_p
+    lib.count_nonzero.argtypes = [p, n, n, n, p]
+    lib.count_nonzero.restype = ctypes.c_int
+
+
+def _kernel():
+    global _LIB, _TRIED
+    if not _TRIED:
+        _TRIED = True
+        lib = cbuild.load("nonzero", SOURCE, _declare)
+        _LIB = None if lib is None else lib.count_nonzero
+    return _LIB
+
+
+_float32 = torch.float32
+
+
+def count(x: torch.Tensor, dims: tuple[int, ...] | None) -> torch.Tensor | None:
+    """``[bad, non-zeros summed over dims...]`` (float64, 1 + the remaining elements) of ``x``, or None
+    where the PyTorch path must count it (see the module docstring). ``dims=None``: over all."""
+    if x.dtype is not _float32 or not x.is_cpu or not x.is_contiguous():
+        return None
+    n = x.numel()
+    if not 0 < n <= _MAX_NUMEL:
+        return None
+    kernel = _kernel()
+    if kernel is None:
+        return None
+    shape = x.shape
+    if dims is None:
+        p, q, r = 1, n, 1
+    else:
+        first, last = dims[0], dims[-1] + 1
+        if dims != tuple(range(first, last)):
+            return None
+        p, q, r = prod(shape[:first]), prod(shape[first:last]), prod(shape[last:])
+    out = torch.empty(1 + p * r, dtype=torch.float64)
+    if kernel(x.data_ptr(), p, q, r, out.data_ptr()) != 0:
+        return None
+    return out

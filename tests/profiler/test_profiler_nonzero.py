@@ -1,0 +1,130 @@
+"""The C spike test and non-zero counts (``profiler.nonzero``) against the PyTorch path they replace."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torch import nn
+
+from spikeprof.profiler import nonzero, profile, synaptic
+
+pytestmark = pytest.mark.skipif(nonzero._kernel() is None, reason="no C compiler: the kernel cannot be built")
+
+
+def _torch_terms(x: torch.Tensor, dims):
+    """(is a spike tensor, non-zeros summed over dims) the PyTorch way (``synaptic``'s fold)."""
+    a = x.abs()
+    nz = a.sign()
+    bad = torch.addcmul(a, nz, a.amax(), value=-1).sum().double()
+    sums = nz.sum(dim=dims, dtype=torch.float64) if dims is not None else nz.sum(dtype=torch.float64)
+    return bool(bad == 0), sums
+
+
+def _values(kind: str, shape, seed: int = 0) -> torch.Tensor:
+    gen = torch.Generator().manual_seed(seed)
+    mask = torch.rand(shape, generator=gen) < 0.3
+    signs = torch.where(torch.rand(shape, generator=gen) < 0.5, -1.0, 1.0)
+    if kind == "binary":
+        return mask.float()
+    if kind == "ternary":
+        return mask * signs
+    if kind == "scaled":  # {0, +-0.18}: snnTorch's graded spikes, one magnitude
+        return mask * signs * 0.18
+    if kind == "almost":  # one value 1 ulp below the others: not a spike tensor
+        x = mask * 0.3
+        x.view(-1)[int(mask.view(-1).nonzero()[0])] = torch.nextafter(torch.tensor(0.3), torch.tensor(0.0))
+        return x
+    if kind == "negative-zero":  # -0.0 is a zero
+        return torch.where(mask, 1.0, -0.0)
+    if kind == "subnormal":  # subnormal spikes: one (tiny) magnitude
+        return mask * 1e-40
+    if kind == "real":
+        return torch.randn(shape, generator=gen) * mask
+    if kind == "zeros":
+        return torch.zeros(shape)
+    raise ValueError(kind)
+
+
+KINDS = ["binary", "ternary", "scaled", "almost", "negative-zero", "subnormal", "real", "zeros"]
+# (shape, dims): a whole operand; a convolution input's per-position counts; the two operands of a
+# product of possible spike tensors (per inner index).
+LAYOUTS = [
+    ((7, 300), None), ((3, 4, 9, 11), (0, 1)), ((5, 6, 13), (1,)), ((5, 13, 6), (2,)), ((2, 3, 4), (0, 1, 2)),
+]
+
+
+@pytest.mark.parametrize("layout", LAYOUTS, ids=lambda c: f"{c[0]}-{c[1]}")
+@pytest.mark.parametrize("kind", KINDS)
+def test_native_counts_equal_the_torch_path(kind, layout):
+    shape, dims = layout
+    x = _values(kind, shape)
+    counted = nonzero.count(x, dims)
+    assert counted is not None
+    spike, sums = _torch_terms(x, dims)
+    assert (counted[0].item() == 0) == spike
+    assert spike == (kind not in ("almost", "real"))
+    assert torch.equal(counted[1:].reshape(sums.shape), sums)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
+def test_a_nan_or_an_infinity_is_left_to_the_torch_path(bad):
+    x = _values("binary", (4, 100))
+    x[2, 7] = bad
+    assert nonzero.count(x, None) is None
+
+
+def test_other_dtypes_strides_and_sizes_are_left_to_the_torch_path():
+    x = _values("binary", (8, 50))
+    assert nonzero.count(x.double(), None) is None
+    assert nonzero.count(x.bool(), None) is None
+    assert nonzero.count(x.t(), None) is None  # not contiguous
+    assert nonzero.count(torch.zeros(0), None) is None
+    assert nonzero.count(x.view(2, 4, 50), (0, 2)) is None  # not a contiguous range of dims
+    assert nonzero.count(x, None) is not None
+
+
+class SpikingMix(nn.Module):
+    """A convolution and a linear layer on spikes, a product of two spike tensors, one of a spike and
+    a real tensor, and real inputs: every operand form the synaptic records take."""
+
+    def __init__(self):
+        super().__init__()
+        self.conv = nn.Conv2d(2, 3, 3, stride=2, padding=1)
+        self.fc = nn.Linear(48, 16)
+
+    def forward(self, x):
+        s = (self.conv(x) > 0).float()
+        h = self.fc(s.flatten(1))
+        q = (h > 0).float().view(-1, 4, 4)
+        k = (h < 0.1).float().view(-1, 4, 4)
+        mixed = torch.bmm(torch.bmm(q, k.transpose(1, 2)), h.view(-1, 4, 4))
+        return mixed.flatten(1) + self.fc(torch.randn(1, 48))
+
+
+def test_profiles_with_and_without_the_kernel_are_equal(monkeypatch):
+    torch.manual_seed(0)
+    model = SpikingMix().eval()
+    x = (torch.rand(3, 2, 8, 8) < 0.4).float()
+    results = []
+    for native in (True, False):
+        if not native:
+            monkeypatch.setattr(nonzero, "count", lambda x, dims: None)
+        forms = []
+        side = synaptic._side
+
+        def spy(*args, _side=side, _forms=forms):
+            out = _side(*args)
+            _forms.append(out[2])
+            return out
+
+        monkeypatch.setattr(synaptic, "_side", spy)
+        torch.manual_seed(1)
+        with torch.no_grad(), profile(model) as prof:
+            for _ in range(3):
+                model(x)
+        results.append(prof.result())
+        monkeypatch.setattr(synaptic, "_side", side)
+        assert ("native" in forms) == native
+    with_kernel, without = results
+    assert with_kernel.layers == without.layers
+    assert with_kernel.layer("fc").acs > 0 and with_kernel.layer("conv").acs > 0
