@@ -23,7 +23,7 @@ from typing import NamedTuple
 import torch
 
 from spikeprof.errors import SpikeprofError
-from spikeprof.profiler import rules
+from spikeprof.profiler import nonzero, rules
 from spikeprof.profiler.records import SynapticRecord
 from spikeprof.profiler.synaptic import FLOAT32_EXACT, finalise, fold_group
 from spikeprof.profiler.traffic import FOLD_COLUMNS, event_terms
@@ -134,6 +134,8 @@ class Counters:
         self._step_key: dict[tuple[int, int], int] = {}
         self._step_numel: list[int] = []
         self._step_bytes: list[int] = []
+        self._step_pos: list[int] = []  # +1 and -1 spikes counted on the host (``nonzero.spike_counts``)
+        self._step_neg: list[int] = []
         self._spk_pending: dict[tuple, _SpikeGroup] = {}
         self._spk_acc: torch.Tensor | None = None  # (n_keys, 2): +1 and -1 spikes
 
@@ -194,10 +196,18 @@ class Counters:
                 key = self._step_key[(layer, step)] = len(self._step_numel)
                 self._step_numel.append(0)
                 self._step_bytes.append(0)
+                self._step_pos.append(0)
+                self._step_neg.append(0)
             self._step_numel[key] += per_step
             self._step_bytes[key] += step_bytes
             keys.append(key)
         self.host[layer][_NEURON_OUTPUTS] += numel
+        counted = nonzero.spike_counts(spikes, steps)
+        if counted is not None:  # counted now, in one read: nothing to hold for the fold
+            for key, nz, neg in zip(keys, *counted, strict=True):
+                self._step_pos[key] += nz - neg
+                self._step_neg[key] += neg
+            return
         group_key = (layer, spikes.shape, steps, spikes.device)
         group = self._spk_pending.get(group_key)
         if group is None:
@@ -293,8 +303,14 @@ class Counters:
         width = 3 + FOLD_COLUMNS
         synaptic = self._syn_acc.tolist() if self._syn_acc is not None else [[0] * width] * self.n_layers
         spikes = self._spk_acc.tolist() if self._spk_acc is not None else []
+        spikes += [[0, 0]] * (len(self._step_numel) - len(spikes))  # steps only the host counted
         steps = {
-            (layer, t): StepTotals(self._step_numel[key], *spikes[key], self._step_bytes[key])
+            (layer, t): StepTotals(
+                self._step_numel[key],
+                spikes[key][0] + self._step_pos[key],
+                spikes[key][1] + self._step_neg[key],
+                self._step_bytes[key],
+            )
             for (layer, t), key in self._step_key.items()
         }
         layers = [

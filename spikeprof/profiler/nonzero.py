@@ -1,4 +1,5 @@
-"""The spike test and the non-zero counts of one float32 CPU operand in a single read (a C kernel).
+"""The spike test and the non-zero counts of one float32 CPU operand in a single read (C kernels);
+also the spikes of a neuron call per time step.
 
 ``synaptic`` classifies every activation operand of a product or a convolution: is it a spike
 tensor (all non-zero magnitudes equal), and how many non-zeros does it hold, in total or per
@@ -14,6 +15,9 @@ path ran; tests compare the two.
 Anything else (other dtypes, devices, strides; a NaN or an infinity, whose spike test the PyTorch
 path decides; more than 2^31 elements; no C compiler; ``SPIKEPROF_NATIVE=0``) returns None: the
 caller takes the PyTorch path.
+
+``spike_counts(spikes, steps)`` counts a neuron call's outputs as ``counters`` folds them (non-zeros,
+and the negative ones, per step) when it records the call, so the output need not be held.
 
 Bit-level test (IEEE float32, exact): a magnitude is ``bits & 0x7fffffff``; non-zero iff that is
 non-zero; the largest magnitude is at least ``0x7f800000`` iff there is an infinity or a NaN; all
@@ -91,6 +95,28 @@ int count_nonzero(const float *x, long p, long q, long r, double *out)
     out[0] = (mx != 0 && mn1 + 1u != mx) ? 1.0 : 0.0;
     return 0;
 }
+
+/* Spikes of a neuron call, x: float32 [steps][n], contiguous, n < 2^31: per step the non-zeros
+   (nz[t]) and the negative ones (neg[t]); -0.0 is a zero, an infinity counts by its sign.
+   Returns 0; -1 if x holds a NaN (the counts are then meaningless). */
+int count_signs(const float *x, long steps, long n, long *nz, long *neg)
+{
+    const uint32_t *u = (const uint32_t *)x;
+    uint32_t nan = 0;
+    for (long t = 0; t < steps; t++) {
+        const uint32_t *row = u + t * n;
+        uint32_t c = 0, m = 0;
+        for (long k = 0; k < n; k++) {
+            uint32_t a = row[k] & 0x7fffffffu, z = a != 0;
+            c += z;
+            m += (row[k] >> 31) & z;
+            nan |= a > 0x7f800000u;
+        }
+        nz[t] = c;
+        neg[t] = m;
+    }
+    return nan ? -1 : 0;
+}
 """
 
 _MAX_NUMEL = 2**31 - 1  # the kernel's uint32 counts
@@ -101,16 +127,22 @@ _TRIED = False
 def _declare(lib: ctypes.CDLL) -> None:
     n, p = ctypes.c_long, ctypes.c_void_p
     lib.count_nonzero.argtypes = [p, n, n, n, p]
-    lib.count_nonzero.restype = ctypes.c_int
+    lib.count_signs.argtypes = [p, n, n, p, p]
+    for kernel in (lib.count_nonzero, lib.count_signs):
+        kernel.restype = ctypes.c_int
 
 
-def _kernel():
+def _library() -> ctypes.CDLL | None:
     global _LIB, _TRIED
     if not _TRIED:
         _TRIED = True
-        lib = cbuild.load("nonzero", SOURCE, _declare)
-        _LIB = None if lib is None else lib.count_nonzero
+        _LIB = cbuild.load("nonzero", SOURCE, _declare)
     return _LIB
+
+
+def _kernel():
+    lib = _library()
+    return None if lib is None else lib.count_nonzero
 
 
 _float32 = torch.float32
@@ -139,3 +171,21 @@ def count(x: torch.Tensor, dims: tuple[int, ...] | None) -> torch.Tensor | None:
     if kernel(x.data_ptr(), p, q, r, out.data_ptr()) != 0:
         return None
     return out
+
+
+def spike_counts(spikes: torch.Tensor, steps: int) -> tuple[list[int], list[int]] | None:
+    """(non-zeros, negative values) per step of a neuron call's ``spikes`` (``steps`` equal blocks
+    along dim 0), counted now; None where the PyTorch path must count them (other dtypes, devices or
+    strides, a NaN, 2^31 outputs per step or more, no C compiler)."""
+    if spikes.dtype is not _float32 or not spikes.is_cpu or not spikes.is_contiguous():
+        return None
+    n = spikes.numel() // steps
+    if not 0 < n <= _MAX_NUMEL:
+        return None
+    lib = _library()
+    if lib is None:
+        return None
+    nz, neg = (ctypes.c_long * steps)(), (ctypes.c_long * steps)()
+    if lib.count_signs(spikes.data_ptr(), steps, n, nz, neg) != 0:
+        return None
+    return nz[:], neg[:]

@@ -128,3 +128,64 @@ def test_profiles_with_and_without_the_kernel_are_equal(monkeypatch):
     with_kernel, without = results
     assert with_kernel.layers == without.layers
     assert with_kernel.layer("fc").acs > 0 and with_kernel.layer("conv").acs > 0
+
+
+def _torch_spike_counts(spikes: torch.Tensor, steps: int):
+    """(non-zeros, negatives) per step the way ``counters`` folds pending neuron outputs."""
+    sign = spikes.reshape(steps, -1).sign()
+    net, nnz = sign.sum(dim=1), sign.abs().sum(dim=1)
+    return [int(v) for v in nnz], [int(v) for v in (nnz - net) / 2]
+
+
+@pytest.mark.parametrize("kind", ["binary", "ternary", "scaled", "negative-zero", "real", "zeros"])
+@pytest.mark.parametrize("steps", [1, 4])
+def test_native_spike_counts_per_step_equal_the_fold(kind, steps):
+    spikes = _values(kind, (steps * 3, 7, 5), seed=steps)
+    spikes[0, 0, 0] = float("-inf") if kind == "real" else spikes[0, 0, 0]  # an infinity counts by its sign
+    assert nonzero.spike_counts(spikes, steps) == _torch_spike_counts(spikes, steps)
+
+
+def test_spike_counts_leave_nan_and_other_layouts_to_the_fold():
+    spikes = _values("ternary", (4, 30))
+    assert nonzero.spike_counts(spikes, 2) is not None
+    nan = spikes.clone()
+    nan[3, 29] = float("nan")
+    assert nonzero.spike_counts(nan, 2) is None
+    assert nonzero.spike_counts(spikes.double(), 2) is None
+    assert nonzero.spike_counts(spikes.t(), 2) is None
+
+
+def test_neuron_counts_with_and_without_the_kernel_are_equal(monkeypatch):
+    import snntorch as snn
+
+    class Net(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.fc = nn.Linear(20, 30)
+            self.lif = snn.Leaky(beta=0.9, init_hidden=True)
+
+        def forward(self, x):
+            return torch.stack([self.lif(self.fc(x[t])) for t in range(x.shape[0])])
+
+    torch.manual_seed(0)
+    model = Net().eval()
+    x = torch.randn(4, 3, 20) * 2
+    results, taken = [], []
+    counts = nonzero.spike_counts
+    for native in (True, False):
+
+        def spy(spikes, steps, _native=native):
+            out = counts(spikes, steps) if _native else None
+            taken.append(out is not None)
+            return out
+
+        monkeypatch.setattr(nonzero, "spike_counts", spy)
+        model.lif.reset_hidden()
+        with torch.no_grad(), profile(model) as prof:
+            model(x)
+        results.append(prof.result())
+    assert taken == [True] * 4 + [False] * 4  # the kernel counted the first run's 4 neuron calls
+    with_kernel, without = results
+    assert with_kernel.layers == without.layers  # the per-step counts included (``LayerProfile.steps``)
+    steps = with_kernel.layer("lif").steps
+    assert len(steps) == 4 and sum(step.spikes_pos for step in steps) > 0
