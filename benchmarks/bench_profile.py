@@ -13,7 +13,9 @@ wall time to other jobs on a shared machine), still noisy; ratios come from one 
 Rollout overhead = (profiled rollout - plain rollout) / plain rollout, whole CPU time of the
 same seeded episodes: the profiled one includes the profiler's set-up, its folds and building the
 result (``prof.result()``), not only the slower forwards. Also printed: the forward alone, and the
-rest of the profiler's cost (set-up, folds, result) per decision.
+rest of the profiler's cost (set-up, folds, result) per decision; and the profiled forward with the
+operand and spike counts in C (``profiler.nonzero``, the default) against the PyTorch path, side by
+side on the same observations (their counts must be equal).
 
 Then ``spikeprof profile``'s rollouts against ``spikeprof evaluate``'s as a user runs them
 (``--cli-episodes``, default 20, torch's default threads), wall time: ``evaluate`` ("plain", and
@@ -31,16 +33,20 @@ statistics), beside the same statistic between the two plain runs (the machine's
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
 import time
 from math import comb
 from pathlib import Path
 from statistics import median
+from unittest import mock
 
 import torch
 
 import spikeprof
 from spikeprof import checkpoint, nets
 from spikeprof.nets.encoding import seed_encoders
+from spikeprof.profiler import nonzero
 from spikeprof.reporting import profile_worker
 from spikeprof.reporting.net_rules import profile_net
 from spikeprof.reporting.rollouts import profile_rollouts
@@ -207,6 +213,33 @@ def spikeprof_counts(model, observations, seed):
     }
 
 
+def c_counts_side_by_side(model, observations, seed, repeats: int):
+    """(plain, C counts, PyTorch counts) ms per forward, best of ``repeats``, and whether the two
+    profiles are equal."""
+
+    def forwards(profiled: bool):
+        seed_encoders(model, seed)
+        start = CLOCK()
+        with torch.no_grad(), contextlib.ExitStack() as stack:
+            prof = stack.enter_context(profile_net(model)) if profiled else None
+            for obs in observations:
+                model(obs)
+        result = prof.result() if profiled else None
+        return 1e3 * (CLOCK() - start) / len(observations), result
+
+    best = {"plain": math.inf, "c": math.inf, "torch": math.inf}
+    results = {}
+    for _ in range(max(repeats, 3)):
+        for mode in best:
+            with contextlib.ExitStack() as stack:
+                if mode == "torch":
+                    stack.enter_context(mock.patch.object(nonzero, "count", lambda x, dims: None))
+                    stack.enter_context(mock.patch.object(nonzero, "spike_counts", lambda s, steps: None))
+                ms, results[mode] = forwards(mode != "plain")
+            best[mode] = min(best[mode], ms)
+    return best["plain"], best["c"], best["torch"], results["c"] == results["torch"]
+
+
 def neurobench_counts(model, observations, seed):
     try:
         from neurobench.metrics.workload import SynapticOperations
@@ -260,7 +293,7 @@ def main() -> None:
         f"{'variant':10s} {'model':18s} {'decisions':>9s} {'plain ms':>8s} {'prof ms':>8s} {'fwd ms':>7s} "
         f"{'prof fwd':>8s} {'fold+':>6s} {'rollout overhead':>16s} same-actions"
     )
-    comparisons = []
+    comparisons, kernel_rows = [], []
     for variant in args.variants:
         model, origin = build(variant, args.scenario, args.preset, args.checkpoints)
         keys = tuple(model.input_keys)
@@ -290,9 +323,20 @@ def main() -> None:
         )
         observations = collect_observations(model, args.scenario, args.preset, args.seed, env, args.forwards)
         ours = spikeprof_counts(model, observations, args.seed)
+        kernel_rows.append(
+            (variant, len(observations), *c_counts_side_by_side(model, observations, args.seed, args.repeats))
+        )
         theirs = neurobench_counts(model, observations, args.seed)
         comparisons.append((variant, len(observations), ours, theirs))
         env.close()
+
+    print("\nThe profiled forward on the first episode's observations (at most --forwards), the operand "
+          "and spike counts in C\n(profiler.nonzero, the default) and in PyTorch, alternating, best of "
+          "--repeats, ms per forward:")
+    for variant, n, plain, c_ms, torch_ms, same in kernel_rows:
+        print(f"{variant:6s} {n:3d} obs  plain {plain:6.2f}  profiled, C counts {c_ms:6.2f} "
+              f"(+{c_ms - plain:.2f})  PyTorch counts {torch_ms:6.2f} (+{torch_ms - plain:.2f})  same: "
+              f"{'yes' if same else 'NO'}")
 
     if args.cli_episodes > 0:
         cli_overhead(args.variants, args, default_threads)
