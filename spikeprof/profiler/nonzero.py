@@ -28,6 +28,7 @@ and counts vectorise (AVX2 here), and read each element once.
 from __future__ import annotations
 
 import ctypes
+from functools import cache
 from math import prod
 
 import torch
@@ -120,8 +121,6 @@ int count_signs(const float *x, long steps, long n, long *nz, long *neg)
 """
 
 _MAX_NUMEL = 2**31 - 1  # the kernel's uint32 counts
-_LIB: ctypes.CDLL | None = None
-_TRIED = False
 
 
 def _declare(lib: ctypes.CDLL) -> None:
@@ -132,12 +131,10 @@ def _declare(lib: ctypes.CDLL) -> None:
         kernel.restype = ctypes.c_int
 
 
+@cache
 def _library() -> ctypes.CDLL | None:
-    global _LIB, _TRIED
-    if not _TRIED:
-        _TRIED = True
-        _LIB = cbuild.load("nonzero", SOURCE, _declare)
-    return _LIB
+    """The kernels, built (or taken from the cache) on the first call; None where they cannot be."""
+    return cbuild.load("nonzero", SOURCE, _declare)
 
 
 def _kernel():
