@@ -229,7 +229,7 @@ def c_counts_side_by_side(model, observations, seed, repeats: int):
 
     best = {"plain": math.inf, "c": math.inf, "torch": math.inf}
     results = {}
-    for _ in range(max(repeats, 3)):
+    for _ in range(repeats):
         for mode in best:
             with contextlib.ExitStack() as stack:
                 if mode == "torch":

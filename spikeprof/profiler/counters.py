@@ -2,8 +2,8 @@
 
 Shape-only counts (dense MACs, norm/softmax/scale/elementwise/membrane ops, neuron outputs)
 are Python ints, exact at any size. Value-dependent counts (MAC/AC split, non-zeros, spikes)
-are deferred: synaptic ops leave private operand copies grouped by op site (see
-``synaptic``), neuron outputs are kept by reference, grouped by layer and shape. When
+are deferred: synaptic ops leave operand copies or counts grouped by op site (``synaptic``),
+neuron outputs are counted at once (``nonzero``) or kept by reference, by layer and shape. When
 ``FOLD_EVERY`` records or ``FOLD_BYTES`` of held tensors are pending (or on ``read``) they
 are reduced into per-layer int64 device accumulators with a few bulk ops per group: the same
 op site or neuron layer across many forwards is one batch, which costs far fewer small device

@@ -20,8 +20,8 @@ For every product the count is decided *per operand*, on device, without a host 
 * both spikes -> ACs = coincidences, the (i, k, j) with both factors non-zero
   (``sum_k nnz(col k of A) * nnz(row k of B)``).
 
-Deferred, batched evaluation. The hot path does one device op per operand to classify: a
-private copy ``|x|`` (so later in-place changes to ``x`` cannot affect the count), recorded
+Deferred, batched evaluation. The hot path reads each operand once: float32 CPU ones in C
+(``nonzero``), else a private copy ``|x|`` (later in-place changes cannot affect it), recorded
 with the op's host integers under a *group key* (op kind, shapes, dtypes, device). ``fold``
 later stacks the copies of every group (the same op site across forwards shares a key) and
 computes all the terms with a few bulk ops per group, exactly: float arithmetic for the
