@@ -69,7 +69,7 @@ import torch
 from torch import nn
 
 from spikeprof.errors import SpikeprofError, check_choice
-from spikeprof.profiler import leaves, optable
+from spikeprof.profiler import frameworks, leaves, optable
 from spikeprof.profiler.assemble import Row, layer_profiles
 from spikeprof.profiler.counters import Counters
 from spikeprof.profiler.dispatch import CountingMode
@@ -101,8 +101,15 @@ SEQUENCES = ("forward", "manual")
 MANUAL_LOOP_WARNING = (
     "every spiking neuron ran exactly one time step per call of the model over {forwards} calls, so "
     'all were counted as time step 0: if you step the model by hand, use profile(model, sequence="manual") '
-    'and call new_sequence() before each sample; a net with T = 1 is fine as it is (pass sequence="forward" '
-    "to silence this)"
+    "and call new_sequence() before each sample (or spikeprof.profile_model(model, inputs), which does); "
+    "if each neuron call holds several time steps ([T, B, ...] in one call), pass "
+    'time_layout="time-major" (or "batch-major", or a callable); a net with T = 1 is fine as it is '
+    '(pass sequence="forward" to silence this)'
+)
+NO_NEURON_WARNING = (
+    "no spiking neuron was recognised in {model}, but the inputs of {layers} were spike-valued: "
+    "declare the neuron classes with profile(model, neurons={{MyNeuron: 'binary'}}) (or 'ternary' / "
+    "'count') to get their densities and membrane costs"
 )
 
 
@@ -118,6 +125,8 @@ class Profiler:
         extra_rules: Mapping | None = None,
         module_rules: Mapping | None = None,
         address_bytes: int = ADDRESS_BYTES,
+        neurons: frameworks.NeuronOverride | None = None,
+        time_layout: str | frameworks.Layout | None = None,
     ):
         if not isinstance(model, nn.Module):
             raise SpikeprofError(f"can only profile a torch.nn.Module, got {type(model).__name__}")
@@ -131,15 +140,18 @@ class Profiler:
         self.address_bytes = address_bytes
         self._op_rules = optable.rule_table(extra_rules)
         self._table = ModuleTable(model)
-        self._neurons = find_neurons(model)
+        self._neurons = find_neurons(model, frameworks.check_overrides(neurons))
         self._leaf_rules = leaves.leaf_rules(
             self._table.modules, leaves.module_rule_table(module_rules), set(self._neurons)
         )
         self._log = CallLog(len(self._table), self.sequence)
         self._counters = Counters(len(self._table), outside=self._outside, modules=self._table.modules)
         self._recorder = NeuronRecorder(
-            self._neurons, self._table.modules, self._table.names, self._counters, self._log
+            self._neurons, self._table.modules, self._table.names, self._counters, self._log,
+            frameworks.layout_override(time_layout),
         )
+        self.samples: int | None = None  # set by profile_model: the samples its inputs held
+        self._warned_no_neuron = False
         self._mode: CountingMode | None = None
         self._tracker: ScopeTracker | None = None
         self._fastpath: bool | None = None
@@ -226,7 +238,16 @@ class Profiler:
             if self._mode is not None
             else ()
         )
-        return ProfileResult(type(self.model).__name__, self._log.forwards, layers, unclassified)
+        result = ProfileResult(type(self.model).__name__, self._log.forwards, layers, unclassified,
+                               samples=self.samples)
+        if not self._neurons and not self._warned_no_neuron:
+            spiking = [lay.name for lay in layers if lay.synapses.event_weights.events
+                       or lay.synapses.event_products.events]
+            if spiking:
+                self._warned_no_neuron = True
+                shown = ", ".join(spiking[:5]) + (f" and {len(spiking) - 5} more" if len(spiking) > 5 else "")
+                warnings.warn(NO_NEURON_WARNING.format(model=result.model, layers=shown), stacklevel=2)
+        return result
 
 
 def profile(
@@ -237,6 +258,8 @@ def profile(
     extra_rules: Mapping | None = None,
     module_rules: Mapping | None = None,
     address_bytes: int = ADDRESS_BYTES,
+    neurons: frameworks.NeuronOverride | None = None,
+    time_layout: str | frameworks.Layout | None = None,
 ) -> Profiler:
     """Profile ``model`` inside a ``with`` block; see the module docstring.
 
@@ -250,6 +273,11 @@ def profile(
     also works). ``module_rules``: {module class (exact): ``leaves`` rule or callable
     ``fn(module, x) -> {column: (adds, mults)} | None``}, on top of the built-in ones.
     ``address_bytes``: bytes per routed spike event in the event dataflow's memory traffic.
+    ``neurons``: {module class: ``"binary"`` | ``"ternary"`` | ``"count"`` or a
+    ``frameworks.NeuronSpec``} for neurons the built-in recognition (snnTorch, SpikingJelly, norse,
+    sinabs, spikeprof; see ``frameworks``) does not know, or to override it. ``time_layout``:
+    ``"time-major"`` | ``"batch-major"`` | ``fn(module, spikes) -> (steps, layout)``: how a neuron
+    call's output holds its time steps, for every neuron (None: each framework's own).
     """
     return Profiler(
         model,
@@ -258,4 +286,6 @@ def profile(
         extra_rules=extra_rules,
         module_rules=module_rules,
         address_bytes=address_bytes,
+        neurons=neurons,
+        time_layout=time_layout,
     )

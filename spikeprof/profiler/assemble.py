@@ -8,18 +8,18 @@ from typing import NamedTuple
 from spikeprof.profiler import rules
 from spikeprof.profiler.counters import RawTotals
 from spikeprof.profiler.result import LayerProfile, StepProfile
-from spikeprof.profiler.spikes import RESET_ADDS_PER_SPIKE
+from spikeprof.profiler.frameworks import NeuronSpec
 from spikeprof.profiler.traffic import layer_synapses, layer_traffic, step_traffic
 
 
 class Row(NamedTuple):
-    """What a result row is besides its counts: counter row, module name and class, spike kind,
-    calls and neuron time steps (as ``LayerProfile``)."""
+    """What a result row is besides its counts: counter row, module name and class, its neuron spec
+    (None: not a spiking neuron), calls and neuron time steps (as ``LayerProfile``)."""
 
     row: int
     name: str
     kind: str
-    spike_kind: str | None
+    neuron: NeuronSpec | None
     calls: int
     neuron_steps: int
 
@@ -30,8 +30,11 @@ def layer_profiles(raw: RawTotals, rows: Iterable[Row], address_bytes: int) -> t
     steps_by_row: dict[int, list[StepProfile]] = {}
     neuron_bytes: dict[int, int] = {}
     for (row, t), step in sorted(raw.steps.items()):
-        traffic = step_traffic(step.nbytes, step.pos + step.neg, address_bytes)
-        steps_by_row.setdefault(row, []).append(StepProfile(t, step.numel, step.pos, step.neg, traffic))
+        events = step.pos + step.neg if step.events is None else step.events
+        traffic = step_traffic(step.nbytes, events, address_bytes)
+        steps_by_row.setdefault(row, []).append(
+            StepProfile(t, step.numel, step.pos, step.neg, traffic, events=events)
+        )
         neuron_bytes[row] = neuron_bytes.get(row, 0) + step.nbytes
     layers = []
     for info in rows:
@@ -39,18 +42,21 @@ def layer_profiles(raw: RawTotals, rows: Iterable[Row], address_bytes: int) -> t
         steps = tuple(steps_by_row.get(info.row, ()))
         pos = sum(s.spikes_pos for s in steps)
         neg = sum(s.spikes_neg for s in steps)
+        events = sum(s.events for s in steps)
+        model = info.neuron.model if info.neuron is not None else None
+        reset = (model.reset_adds, model.reset_mults) if model is not None else (0, 0)
         other = {col: adds + mults for col, (adds, mults) in totals.other.items()}
-        reset_adds = RESET_ADDS_PER_SPIKE * (pos + neg)
-        other[rules.NEURON] += reset_adds
+        reset_adds, reset_mults = reset[0] * (pos + neg), reset[1] * (pos + neg)
+        other[rules.NEURON] += reset_adds + reset_mults
         adds = sum(a for a, _ in totals.other.values()) + reset_adds
-        mults = sum(m for _, m in totals.other.values())
+        mults = sum(m for _, m in totals.other.values()) + reset_mults
         if not (totals.synaptic_ops or adds or mults or steps):
             continue  # containers with no work of their own
         layers.append(
             LayerProfile(
                 name=info.name,
                 kind=info.kind,
-                spike_kind=info.spike_kind,
+                spike_kind=info.neuron.kind if info.neuron is not None else None,
                 calls=info.calls,
                 neuron_steps=info.neuron_steps,
                 dense_macs=totals.dense_macs,
@@ -69,8 +75,11 @@ def layer_profiles(raw: RawTotals, rows: Iterable[Row], address_bytes: int) -> t
                 neuron_outputs=totals.neuron_outputs,
                 spikes_pos=pos,
                 spikes_neg=neg,
+                events=events,
+                reset_per_spike=reset,
+                neuron_model=model.name if model is not None else "",
                 steps=steps,
-                traffic=layer_traffic(totals, neuron_bytes.get(info.row, 0), pos + neg, address_bytes),
+                traffic=layer_traffic(totals, neuron_bytes.get(info.row, 0), events, address_bytes),
                 synapses=layer_synapses(totals),
             )
         )

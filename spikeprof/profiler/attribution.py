@@ -42,8 +42,11 @@ class PhasedCounters(Counters):
     def add_synaptic(self, layer: int, record: SynapticRecord, bias_bytes: int = 0) -> None:
         super().add_synaptic(self.rows[layer], record, bias_bytes)
 
-    def add_spikes(self, layer: int, t: int, spikes: torch.Tensor, steps: int = 1) -> None:
-        super().add_spikes(self.rows[layer], t, spikes, steps)
+    def add_spikes(self, layer: int, t: int, spikes: torch.Tensor, steps: int = 1):
+        return super().add_spikes(self.rows[layer], t, spikes, steps)
+
+    def add_events(self, layer: int, t: int, sums: torch.Tensor) -> None:
+        super().add_events(self.rows[layer], t, sums)
 
 
 def _storage(t: torch.Tensor) -> int | None:

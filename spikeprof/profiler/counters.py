@@ -77,6 +77,7 @@ class StepTotals(NamedTuple):
     pos: int
     neg: int
     nbytes: int  # outputs x itemsize
+    events: int | None = None  # count neurons: the sum of the outputs (None: pos + neg)
 
 
 @dataclass
@@ -136,6 +137,7 @@ class Counters:
         self._step_bytes: list[int] = []
         self._step_pos: list[int] = []  # +1 and -1 spikes counted on the host (``nonzero.spike_counts``)
         self._step_neg: list[int] = []
+        self._step_events: dict[int, int] = {}  # count neurons: sum of the outputs per step key
         self._spk_pending: dict[tuple, _SpikeGroup] = {}
         self._spk_acc: torch.Tensor | None = None  # (n_keys, 2): +1 and -1 spikes
 
@@ -183,9 +185,10 @@ class Counters:
         if self._pending >= FOLD_EVERY or self._pending_bytes >= FOLD_BYTES:
             self.fold()
 
-    def add_spikes(self, layer: int, t: int, spikes: torch.Tensor, steps: int = 1) -> None:
+    def add_spikes(self, layer: int, t: int, spikes: torch.Tensor, steps: int = 1) -> tuple[bool, bool] | None:
         """A neuron call emitted ``spikes`` for time steps ``t .. t + steps - 1``, stacked along dim 0
-        in equal blocks (counted at the next fold)."""
+        in equal blocks (counted now or at the next fold). Returns (non-zero magnitudes differ, some
+        output is negative) when counted now, else None."""
         numel = spikes.numel()
         per_step = numel // steps
         step_bytes = per_step * spikes.element_size()
@@ -204,10 +207,11 @@ class Counters:
         self.host[layer][_NEURON_OUTPUTS] += numel
         counted = nonzero.spike_counts(spikes, steps)
         if counted is not None:  # counted now, in one read: nothing to hold for the fold
-            for key, nz, neg in zip(keys, *counted, strict=True):
+            nzs, negs, multivalued = counted
+            for key, nz, neg in zip(keys, nzs, negs, strict=True):
                 self._step_pos[key] += nz - neg
                 self._step_neg[key] += neg
-            return
+            return multivalued, any(negs)
         group_key = (layer, spikes.shape, steps, spikes.device)
         group = self._spk_pending.get(group_key)
         if group is None:
@@ -219,6 +223,14 @@ class Counters:
         self._pending_bytes += numel * spikes.element_size()
         if self._pending >= FOLD_EVERY or self._pending_bytes >= FOLD_BYTES:
             self.fold()
+        return None
+
+    def add_events(self, layer: int, t: int, sums: torch.Tensor) -> None:
+        """Count neuron ``layer``'s events (sums of its outputs) at steps ``t, t + 1, ...`` (after
+        ``add_spikes`` of the same call)."""
+        for step, value in enumerate(sums.tolist(), start=t):
+            key = self._step_key[(layer, step)]
+            self._step_events[key] = self._step_events.get(key, 0) + round(value)
 
     def fold(self) -> None:
         """Count everything pending into the device accumulators (no host sync)."""
@@ -231,7 +243,7 @@ class Counters:
     def _fold_synaptic(self) -> None:
         if not self._syn_groups:
             return
-        terms: list[list[torch.Tensor]] = [[] for _ in range(6)]
+        terms: list[list[torch.Tensor]] = [[] for _ in range(7)]
         host: list[list[int]] = [[], [], [], []]  # layer, dense MACs, a_mult, b_mult; in fold order
         op_bytes: list = []
         device = next(iter(self._syn_groups)).device
@@ -310,6 +322,7 @@ class Counters:
                 spikes[key][0] + self._step_pos[key],
                 spikes[key][1] + self._step_neg[key],
                 self._step_bytes[key],
+                self._step_events.get(key),
             )
             for (layer, t), key in self._step_key.items()
         }

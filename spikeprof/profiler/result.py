@@ -49,6 +49,12 @@ class _SpikeRates:
     def neg_rate(self) -> float:
         return _ratio(self.spikes_neg, self.neuron_outputs)
 
+    @property
+    def events_per_neuron_step(self) -> float:
+        """Spike events per output: ``density`` for binary and ternary neurons; for count neurons (0..n
+        spikes per step) the mean count, ``events / neuron_outputs``."""
+        return _ratio(self.events, self.neuron_outputs)
+
 
 @dataclass(frozen=True)
 class Traffic:
@@ -130,6 +136,7 @@ class StepProfile(_SpikeRates):
     spikes_neg: int
     # {dataflow: Traffic} of this step: the neurons' state and outputs / spikes, bytes
     traffic: Mapping[str, Traffic] = field(default_factory=_no_traffic, hash=False)
+    events: int = 0  # spike events: pos + neg, or the sum of a count neuron's outputs
 
 
 @dataclass(frozen=True)
@@ -138,7 +145,7 @@ class LayerProfile(_SpikeRates):
 
     name: str
     kind: str  # the module's class name
-    spike_kind: str | None  # "binary" / "ternary" for spiking neurons, else None
+    spike_kind: str | None  # "binary" / "ternary" / "count" for spiking neurons, else None
     calls: int
     neuron_steps: int  # time steps a neuron ran (calls, or T per multi-step call); 0 for other layers
     dense_macs: int = 0
@@ -157,6 +164,9 @@ class LayerProfile(_SpikeRates):
     neuron_outputs: int = 0
     spikes_pos: int = 0
     spikes_neg: int = 0
+    events: int = 0  # spike events: pos + neg, or the sum of a count neuron's outputs
+    reset_per_spike: tuple[int, int] = (0, 0)  # (adds, mults) of a neuron's reset per non-zero output
+    neuron_model: str = ""  # the update model its membrane cost is counted with (``frameworks``)
     steps: tuple[StepProfile, ...] = field(default=())
     traffic: Mapping[str, Traffic] = field(default_factory=_no_traffic, hash=False)  # {dataflow: bytes}
     synapses: Synapses = field(default_factory=Synapses)  # element counts by op group (energy models)
@@ -198,6 +208,7 @@ class ProfileResult:
     forwards: int
     layers: tuple[LayerProfile, ...]
     unclassified: tuple[UnclassifiedOp, ...] = ()
+    samples: int | None = None  # samples profiled (``profile_model``); None: unknown
 
     def layer(self, name: str) -> LayerProfile:
         for layer in self.layers:

@@ -1,56 +1,47 @@
 """Spiking neurons: which modules they are, and their spike counts per time step.
 
-A module is a spiking neuron when its class sets ``spike_kind = "binary" | "ternary"``
-(spikeprof's neurons do), or, without that attribute, when it is an
-``snntorch.SpikingNeuron`` (then binary). Its output spikes are the module's output, or the
-first element when it returns a tuple (``snn.Leaky(init_hidden=False)`` returns
-``(spk, mem)``). Per call the profiler records, on device, the number of +1 (``> 0``) and of
--1 (``< 0``) outputs and, on the host, the number of outputs; density is
-``count_nonzero / numel`` = (pos + neg) / numel, so +1 and -1 never cancel.
+Which modules are neurons, their spike kind (binary {0, 1}, ternary {-1, 0, 1}, count 0..n per
+step), their time layout and their update cost come from ``frameworks`` (snnTorch, SpikingJelly,
+norse, sinabs, spikeprof's own, by class; ``profile(..., neurons=)`` for anything else). A
+neuron's output spikes are the module's output, or the first element when it returns a tuple
+(``snn.Leaky(init_hidden=False)`` returns ``(spk, mem)``, norse cells ``(z, state)``). Per call
+the profiler records the number of positive and of negative outputs per time step and, for count
+neurons, the sum of the values (``events``); density is ``count_nonzero / numel`` = (pos + neg) /
+numel, so +1 and -1 never cancel; ``events`` is pos + neg for binary and ternary neurons.
 
-Time steps per call: a neuron with the instance attribute ``steps_per_call = T`` (absent: 1)
-takes a time-batched current ``[T*B, ...]`` and returns spikes ``[T*B, ...]`` (step t in rows
-``t*B .. (t+1)*B-1``) in one call; the profiler reads the attribute at every call and counts
-each of the T blocks as its own time step (see ``scopes``).
+Time steps per call: a call's output holds ``steps`` blocks, time-major (``[T*B, ...]`` or
+``[T, B, ...]``, step t the t-th block along dim 0) or batch-major (``[B*T, ...]`` or ``[B, T,
+...]``, reordered here so each step is counted as its own); the layout is the neuron's
+framework's (``frameworks``) unless ``time_layout=`` says otherwise. spikeprof's and snnTorch's
+neurons declare several steps per call with the instance attribute ``steps_per_call = T``.
 
-Membrane updates are a separate term (``neuron`` column), counted per neuron per time step,
-not from the neuron's own tensor ops (which are skipped, as they emulate this in dense form).
-Per neuron and time step, by neuron class (first match in ``MEMBRANE_COSTS``, by
-``isinstance``; any other neuron, spikeprof's and ``snn.Leaky`` included, costs as Leaky):
-
-===============  =====  ======  ===========================================================
-class            adds   mults   update
-===============  =====  ======  ===========================================================
-Leaky (default)    1      1     ``U = beta * U + I``
-snn.Synaptic       2      2     ``S = alpha * S + I``, ``U = beta * U + S``
-snn.RLeaky         2      1     ``U = beta * U + I + R``: one more add for the recurrent
-                                current R. ``all_to_all=True``: R is the child
-                                ``recurrent`` nn.Linear / nn.Conv2d of the last spikes, a
-                                synaptic op counted on that child's row (ACs: the spikes
-                                are its input; its bias add there as elementwise).
-                                One-to-one (``all_to_all=False``): R = V * spk is charged
-                                no multiply (spk is 0/1, so V * spk is a select, not a
-                                product) and no row of its own: only the add into U.
-===============  =====  ======  ===========================================================
-
-plus per neuron and time step 1 compare (an add) per threshold: binary 1, ternary 2; and
-per emitted spike (+1 or -1) 1 add for the reset by subtraction, none when silent.
+Membrane updates are a separate term (``neuron`` column), counted per neuron per time step from
+the neuron's ``frameworks.NeuronModel``, not from the neuron's own tensor ops (which are skipped,
+as they emulate this in dense form): the model's adds and mults, plus the threshold compares of
+its kind, plus per non-zero output its reset (``NeuronModel.reset_adds`` / ``reset_mults``).
+snnTorch's ``RLeaky``: ``U = beta * U + I + R``, one more add for the recurrent current R.
+``all_to_all=True``: R is the child ``recurrent`` nn.Linear / nn.Conv2d of the last spikes, a
+synaptic op counted on that child's row (ACs: the spikes are its input; its bias add there as
+elementwise). One-to-one (``all_to_all=False``): R = V * spk is charged no multiply (spk is 0/1,
+so V * spk is a select, not a product) and no row of its own: only the add into U.
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
-import snntorch
 import torch
 from torch import nn
 
 from spikeprof.errors import SpikeprofError
+from spikeprof.profiler import frameworks
+from spikeprof.profiler.frameworks import SPIKE_KINDS, THRESHOLD_COSTS, NeuronOverride, NeuronSpec
 from spikeprof.profiler.rules import NEURON
 
-SPIKE_KINDS = ("binary", "ternary")
-THRESHOLDS = {"binary": 1, "ternary": 2}
-RESET_ADDS_PER_SPIKE = 1
+__all__ = ["SPIKE_KINDS", "NeuronRecorder", "NeuronSpec", "find_neurons", "spike_kind"]
+
+RESET_ADDS_PER_SPIKE = 1  # spikeprof's and snnTorch's subtractive reset (``NeuronModel.reset_adds``)
 
 
 class MembraneCost(NamedTuple):
@@ -60,62 +51,60 @@ class MembraneCost(NamedTuple):
     mults: int
 
 
-LEAKY_COST = MembraneCost(1, 1)  # leak beta * U: 1 multiply; integrate + I: 1 add
-MEMBRANE_COSTS: tuple[tuple[type, MembraneCost], ...] = (
-    (snntorch.Synaptic, MembraneCost(2, 2)),
-    (snntorch.RLeaky, MembraneCost(2, 1)),
-)
+def spike_kind(module: nn.Module, neurons: NeuronOverride | None = None) -> str | None:
+    """``"binary"``, ``"ternary"`` or ``"count"`` for a spiking neuron, None for any other module."""
+    spec = frameworks.recognise(module, neurons)
+    return None if spec is None else spec.kind
 
 
-def spike_kind(module: nn.Module) -> str | None:
-    """``"binary"`` or ``"ternary"`` for a spiking neuron, None for any other module."""
-    kind = getattr(type(module), "spike_kind", None)
-    if kind is None:
-        return "binary" if isinstance(module, snntorch.SpikingNeuron) else None
-    if kind not in SPIKE_KINDS:
-        raise SpikeprofError(
-            f"{type(module).__name__}.spike_kind is {kind!r}; valid choices: {', '.join(SPIKE_KINDS)}"
-        )
-    return kind
-
-
-def membrane_cost(module: nn.Module) -> MembraneCost:
-    """Membrane-update cost of ``module``'s class per neuron and time step (thresholds excluded)."""
-    for cls, cost in MEMBRANE_COSTS:
-        if isinstance(module, cls):
-            return cost
-    return LEAKY_COST
-
-
-def membrane_update_cost(kind: str, cost: MembraneCost = LEAKY_COST) -> tuple[int, int]:
+def membrane_update_cost(spec: NeuronSpec) -> tuple[int, int]:
     """(adds, mults) of one neuron's time step, threshold compares included, resets excluded (they
-    go per spike); the cost is linear in neurons."""
-    return cost.adds + THRESHOLDS[kind], cost.mults
+    go per non-zero output); the cost is linear in neurons."""
+    t_adds, t_mults = THRESHOLD_COSTS[spec.kind]
+    return spec.model.adds + t_adds, spec.model.mults + t_mults
 
 
-def find_neurons(model: nn.Module) -> dict[int, str]:
-    """Spiking neurons of ``model``: index in ``named_modules()`` order -> spike kind."""
+def find_neurons(model: nn.Module, neurons: NeuronOverride | None = None) -> dict[int, NeuronSpec]:
+    """Spiking neurons of ``model``: index in ``named_modules()`` order -> its ``NeuronSpec``."""
     found = {}
     for index, (_, module) in enumerate(model.named_modules()):
-        kind = spike_kind(module)
-        if kind is not None:
-            found[index] = kind
+        spec = frameworks.recognise(module, neurons)
+        if spec is not None:
+            found[index] = spec
     return found
+
+
+def batch_major_blocks(module: nn.Module, spk: torch.Tensor, steps: int) -> torch.Tensor | None:
+    """A batch-major output, ``[B*T, ...]`` or ``[B, T, ...]``, as time-major blocks ``[T, B*rest]``
+    (a copy); None if its shape holds no ``steps`` that way. Both readings fit when dim 0 is a
+    multiple of T and dim 1 is T: the merged one when the module declares T (sinabs'
+    ``num_timesteps`` / ``batch_size``), else ``[B, T, ...]``."""
+    merged = spk.shape[0] % steps == 0
+    two = spk.dim() > 1 and spk.shape[1] == steps
+    if merged and two and frameworks.declared_steps(module, spk) is None:
+        merged = False
+    if not (merged or two):
+        return None
+    rows = spk.shape[0] if merged else spk.shape[0] * steps
+    return spk.reshape(rows // steps, steps, -1).transpose(0, 1).contiguous()
 
 
 class NeuronRecorder:
     """Records what spiking neurons return: spikes per time step and membrane-update costs.
 
     ``counters`` (``counters.Counters``) receives the counts; ``log`` (``scopes.CallLog``) gives the
-    time index; ``table`` the module names (for errors). Kept across profiling sessions.
+    time index; ``table`` the module names (for errors). ``layout``: ``time_layout=`` resolved
+    (``frameworks.layout_override``), None for each neuron's own. Kept across profiling sessions.
     """
 
-    def __init__(self, neurons: dict[int, str], modules: list[nn.Module], names: list[str], counters, log):
+    def __init__(self, neurons: dict[int, NeuronSpec], modules: list[nn.Module], names: list[str],
+                 counters, log, layout: frameworks.Layout | None = None):
         self.names, self.counters, self.log = names, counters, log
-        self.cost = {
-            i: membrane_update_cost(kind, membrane_cost(modules[i])) for i, kind in neurons.items()
-        }
+        self.specs = neurons
+        self.cost = {i: membrane_update_cost(spec) for i, spec in neurons.items()}
+        self.layouts = {i: layout or spec.layout for i, spec in neurons.items()}
         self.steps = dict.fromkeys(neurons, 0)  # time steps run, per neuron
+        self.warned: set[int] = set()
 
     def record(self, index: int, module: nn.Module, output) -> None:
         """Neuron ``index`` returned ``output`` (spikes, or a tuple with the spikes first)."""
@@ -125,18 +114,43 @@ class NeuronRecorder:
                 f"spiking neuron {self.names[index]!r} returned {type(spk).__name__}, expected spikes"
             )
         spk = spk.detach()
-        # An instance attribute (the protocol): a plain dict read, cheaper than getattr's miss on
-        # snnTorch neurons, which goes through nn.Module.__getattr__ and an exception.
-        steps = module.__dict__.get("steps_per_call", 1)
-        if steps != 1 and (
-            type(steps) is not int or steps < 1 or spk.dim() == 0 or spk.shape[0] % steps
+        layout = self.layouts[index]
+        if layout is None:
+            # An instance attribute (the protocol): a plain dict read, cheaper than getattr's miss on
+            # snnTorch neurons, which goes through nn.Module.__getattr__ and an exception.
+            steps, order = module.__dict__.get("steps_per_call", 1), "time-major"
+        else:
+            steps, order = layout(module, spk)
+        if steps != 1:
+            blocks = None
+            if type(steps) is int and steps >= 1 and spk.dim() > 0:
+                if order == "batch-major":
+                    blocks = batch_major_blocks(module, spk, steps)
+                elif spk.shape[0] % steps == 0:
+                    blocks = spk
+            if blocks is None:
+                raise SpikeprofError(
+                    f"spiking neuron {self.names[index]!r} ran steps={steps!r} in one call ({order}) but "
+                    f"returned spikes of shape {tuple(spk.shape)}, which do not hold them: time-major "
+                    "needs them along dim 0 ([T, B, ...] or [T*B, ...]), batch-major [B*T, ...] or [B, T, ...]"
+                )
+            spk = blocks
+        kind = self.specs[index].kind
+        t = self.log.next_step(index, steps)
+        seen = self.counters.add_spikes(index, t, spk, steps)
+        if seen is not None and kind != "count" and index not in self.warned and (
+            seen[0] or (seen[1] and kind == "binary")
         ):
-            raise SpikeprofError(
-                f"spiking neuron {self.names[index]!r} has steps_per_call={steps!r} but returned spikes "
-                f"of shape {tuple(spk.shape)}; the first dimension must hold the steps"
+            self.warned.add(index)
+            warnings.warn(
+                f"spiking neuron {self.names[index]!r} is counted as {kind} but emitted "
+                f"{'values of several magnitudes' if seen[0] else 'negative values'}: declare it with "
+                f"profile(model, neurons={{{type(module).__name__}: 'count'}})"
+                + (" (or 'ternary')" if not seen[0] else "") + " to count its events",
+                stacklevel=4,
             )
-        # Counted in bulk at the next fold.
-        self.counters.add_spikes(index, self.log.next_step(index, steps), spk, steps)
+        if kind == "count":
+            self.counters.add_events(index, t, spk.reshape(steps, -1).abs().sum(dim=1, dtype=torch.float64))
         self.steps[index] += steps
         adds, mults = self.cost[index]  # per neuron; the cost is linear in neurons
         n = spk.numel()

@@ -100,14 +100,22 @@ def _sum(t: torch.Tensor, dim, per_output: int) -> torch.Tensor:
     return t.sum(dim=dim, dtype=torch.float64)
 
 
-def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int, ...] | None, hot: bool):
+def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int, ...] | None, hot: bool,
+          counts: bool = False):
     """(role, pending value, form) of one operand: ``[bad, non-zeros over dims...]`` in one read of
     ``x`` ("native": ``nonzero.count``), else the ``|x|`` copy ("copy") or for a large operand ``(bad,
-    non-zeros over dims)`` now ("reduced"); ``dims=None``: all. ``hot=False``: keep a copy (masks)."""
+    non-zeros over dims)`` now ("reduced"); ``dims=None``: all. ``hot=False``: keep a copy (masks).
+    ``counts``: a count tensor (integer magnitudes, not one magnitude) read natively is recorded as
+    ``[non-zeros, |x| summed over dims...]`` ("count"): its events are its values."""
     if hot and x is not None and classifier.param_spike(x) is None:
-        counted = nonzero.count(x, dims)
+        counted = nonzero.count_flagged(x, dims)
         if counted is not None:
-            return INPUT, counted, "native"
+            out, integer = counted
+            if integer and counts:
+                values = x.abs().sum(dim=dims, dtype=torch.float64) if dims else x.abs().sum(dtype=torch.float64)
+                nnz = out[1:].sum().reshape(1)
+                return INPUT, torch.cat([nnz, values.reshape(-1)]), "count"
+            return INPUT, out, "native"
     role, a = operand(x, classifier)
     if a is None or not hot or a.numel() < HOT_NUMEL:
         return role, a, "copy"
@@ -117,7 +125,19 @@ def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int
     else:
         bad = torch.addcmul(a, nz, a.amax(), value=-1).sum().double()
     per_output = a.numel() if dims is None else prod(a.shape[d] for d in dims)
-    return role, (bad, _sum(nz, dims, per_output)), "reduced"
+    sums = _sum(nz, dims, per_output)
+    if counts and role == INPUT:
+        is_count = (bad != 0) & (_fraction(a) == 0)
+        values = a.sum(dim=dims, dtype=torch.float64) if dims else a.sum(dtype=torch.float64)
+        return role, (torch.where(is_count, 0.0, bad), torch.where(is_count, values, sums), sums.sum()), "reduced"
+    return role, (bad, sums), "reduced"
+
+
+def _fraction(a: torch.Tensor, dim=None) -> torch.Tensor:
+    """Sum of the fractional parts of the magnitudes ``a`` (float64): 0 iff every one is an integer
+    (each term is >= 0; NaN and inf give NaN)."""
+    frac = a - a.floor()
+    return (frac.sum() if dim is None else frac.sum(dim=dim)).double()
 
 
 def matmul_record(
@@ -137,8 +157,8 @@ def matmul_record(
     both = (a is not None and a.numel() > 0 and classifier.param_spike(a) is not False) and (
         b.numel() > 0 and classifier.param_spike(b) is not False
     )
-    ra, pa, fa = _side(a, classifier, (1,) if both else None, True)
-    rb, pb, fb = _side(b, classifier, (2,) if both else None, True)
+    ra, pa, fa = _side(a, classifier, (1,) if both else None, True, counts=not both)
+    rb, pb, fb = _side(b, classifier, (2,) if both else None, True, counts=not both)
     in_numel = (a.numel() if ra == INPUT else 0) + (b.numel() if rb == INPUT else 0)
     key = MatmulKey("mm", ra, rb, (batch, m, k, n), fa, fb, _pending_dtype(pa), _pending_dtype(pb), b.device)
     b_item = b.element_size()
@@ -258,7 +278,7 @@ def conv_record(
     out_channels_per_group = w.shape[1] if transposed else w.shape[0] // groups
     # Both operands possibly spikes (rare): the coincidences need both masks, kept as copies.
     both = classifier.param_spike(w) is not False and x.numel() > 0 and w.numel() > 0
-    rx, ax, fx = _side(x, classifier, (0, 1), not both)
+    rx, ax, fx = _side(x, classifier, (0, 1), not both, counts=not both)
     rw, aw, fw = _side(w, classifier, None, not both)
     uses_per_weight = x.shape[0] * prod(in_spatial if transposed else out_spatial)
     in_numel = (x.numel() if rx == INPUT else 0) + (w.numel() if rw == INPUT else 0)
@@ -348,15 +368,20 @@ def _stack(tensors: list[torch.Tensor]) -> torch.Tensor:
     return tensors[0].unsqueeze(0) if len(tensors) == 1 else torch.stack(tensors)
 
 
-def _side_terms(pending: list, role: int, form: str, shape: tuple[int, ...], dims):
-    """(``bad`` (R,), non-zeros summed over ``dims`` (R, ...), ``nz`` masks or None), float64."""
+def _side_terms(pending: list, role: int, form: str, shape: tuple[int, ...], dims, counts: bool = False):
+    """(``bad`` (R,), non-zeros summed over ``dims`` (R, ...), ``nz`` masks or None, the non-zeros (R,)
+    where a record may be a count tensor, whose sums are then its values, or None), float64.
+    ``counts``: a count tensor (integer magnitudes, not one magnitude) is taken as one, bad 0."""
     r = len(pending)
     if form == "reduced":
-        return _stack([p[0] for p in pending]), _stack([p[1] for p in pending]), None
-    if form == "native":  # rows [bad, sums...] (``nonzero.count``)
+        nnz = _stack([p[2] for p in pending]) if len(pending[0]) == 3 else None
+        return _stack([p[0] for p in pending]), _stack([p[1] for p in pending]), None, nnz
+    if form in ("native", "count"):  # rows [bad, sums...] (``nonzero.count``) or [non-zeros, values...]
         rows = _stack(pending)
         kept = () if dims is None else tuple(size for d, size in enumerate(shape) if d not in dims)
-        return rows[:, 0], rows[:, 1:].reshape(r, *kept), None
+        if form == "count":
+            return torch.zeros_like(rows[:, 0]), rows[:, 1:].reshape(r, *kept), None, rows[:, 0]
+        return rows[:, 0], rows[:, 1:].reshape(r, *kept), None, None
     flat = _stack(pending).reshape(r, -1)
     nz = flat.sign()
     if role == SPIKE_PARAM:
@@ -366,17 +391,28 @@ def _side_terms(pending: list, role: int, form: str, shape: tuple[int, ...], dim
         # is 0 iff every term is 0.
         bad = torch.addcmul(flat, nz, flat.amax(dim=1, keepdim=True), value=-1).sum(dim=1).double()
     if dims is None:
-        return bad, _sum(nz, 1, nz.shape[1]), nz
-    summed = _sum(nz.view(r, *shape), tuple(d + 1 for d in dims), prod(shape[d] for d in dims))
-    return bad, summed, nz
+        summed = _sum(nz, 1, nz.shape[1])
+        values = flat.sum(dim=1, dtype=torch.float64) if counts and role == INPUT else None
+    else:
+        view = (r, *shape)
+        over = tuple(d + 1 for d in dims)
+        summed = _sum(nz.view(view), over, prod(shape[d] for d in dims))
+        values = flat.view(view).sum(dim=over, dtype=torch.float64) if counts and role == INPUT else None
+    if values is None:
+        return bad, summed, nz, None
+    is_count = (bad != 0) & (_fraction(flat, 1) == 0)
+    nnz = summed.reshape(r, -1).sum(dim=1)
+    grow = (r,) + (1,) * (summed.dim() - 1)
+    return torch.where(is_count, 0.0, bad), torch.where(is_count.view(grow), values, summed), nz, nnz
 
 
 def fold_group(key: MatmulKey | ConvKey, a_pending: list, b_pending: list) -> tuple[torch.Tensor, ...]:
     """Terms of the R records of one group, each a float64 (R,) tensor:
-    ``a_bad, b_bad, a_work, b_work, ab_work, input_nnz``.
+    ``a_bad, b_bad, a_work, b_work, ab_work, input_nnz, input_events``.
 
-    ``*_bad`` is 0 iff that operand is a spike tensor; ``*_work`` times the host ``*_mult`` is
-    its ACs if it is the only spike operand; ``ab_work`` is the ACs (coincidences) if both are.
+    ``*_bad`` is 0 iff that operand is a spike (or count) tensor; ``*_work`` times the host
+    ``*_mult`` is its ACs if it is the only spike operand; ``ab_work`` is the ACs (coincidences) if
+    both are. ``input_events``: ``input_nnz``, but a count tensor's values instead of its non-zeros.
     """
     ra, rb, device = key.a_role, key.b_role, key.device
     r = len(a_pending) if ra != DENSE else len(b_pending)
@@ -384,14 +420,19 @@ def fold_group(key: MatmulKey | ConvKey, a_pending: list, b_pending: list) -> tu
     one = torch.ones(r, dtype=torch.float64, device=device)
     a_bad = b_bad = one
     a_work = b_work = ab_work = in_nnz = a_nnz = zero
+    a_count = b_count = None  # non-zeros of a count operand (its work and events are its values)
     both = ra != DENSE and rb != DENSE
     if isinstance(key, MatmulKey):
         batch, m, k, n = key.shape
         fa, fb = key.a_form, key.b_form
         if ra != DENSE:
-            a_bad, a_sum, _ = _side_terms(a_pending, ra, fa, (batch, m, k), (1,) if both else None)
+            a_bad, a_sum, _, a_count = _side_terms(
+                a_pending, ra, fa, (batch, m, k), (1,) if both else None, counts=not both
+            )
         if rb != DENSE:
-            b_bad, b_sum, _ = _side_terms(b_pending, rb, fb, (batch, k, n), (2,) if both else None)
+            b_bad, b_sum, _, b_count = _side_terms(
+                b_pending, rb, fb, (batch, k, n), (2,) if both else None, counts=not both
+            )
         if both:  # a_sum, b_sum: (R, batch, k) non-zeros of A and of B per inner index
             a_work, b_work = a_sum.sum(dim=(1, 2)), b_sum.sum(dim=(1, 2))
             ab_work = (a_sum * b_sum).sum(dim=(1, 2))
@@ -409,7 +450,7 @@ def fold_group(key: MatmulKey | ConvKey, a_pending: list, b_pending: list) -> tu
         nz_x = nz_w = None
         if ra != DENSE:
             # positions: (R, spatial...) non-zeros per input position
-            a_bad, positions, nz_x = _side_terms(a_pending, ra, fx, x_shape, (0, 1))
+            a_bad, positions, nz_x, a_count = _side_terms(a_pending, ra, fx, x_shape, (0, 1), counts=not both)
             fmap = conv_fanout_map(
                 x_shape[2:], out_spatial, w_shape[2:], stride, padding, dilation, transposed, device
             )
@@ -417,7 +458,7 @@ def fold_group(key: MatmulKey | ConvKey, a_pending: list, b_pending: list) -> tu
             a_work = (positions * fmap).sum(dim=spatial)
             a_nnz = positions.sum(dim=spatial)
         if rb != DENSE:
-            b_bad, b_work, nz_w = _side_terms(b_pending, rb, fw, w_shape, None)
+            b_bad, b_work, nz_w, b_count = _side_terms(b_pending, rb, fw, w_shape, None, counts=not both)
         if both:
             # Both operands may be spikes (rare: binary/ternary weights, or an activation used as
             # the weight): count coincidences with a real convolution of the two masks.
@@ -430,18 +471,21 @@ def fold_group(key: MatmulKey | ConvKey, a_pending: list, b_pending: list) -> tu
                     for xa, wb in zip(nz_x, nz_w, strict=True)
                 ]
             )
+    in_events = zero
     if ra == INPUT:
-        in_nnz = a_nnz
+        in_nnz, in_events = (a_nnz if a_count is None else a_count), a_nnz
     if rb == INPUT:
-        in_nnz = b_work if ra != INPUT else in_nnz + b_work
-    return a_bad, b_bad, a_work, b_work, ab_work, in_nnz
+        b_nnz = b_work if b_count is None else b_count
+        in_nnz = b_nnz if ra != INPUT else in_nnz + b_nnz
+        in_events = b_work if ra != INPUT else in_events + b_work
+    return a_bad, b_bad, a_work, b_work, ab_work, in_nnz, in_events
 
 
 def finalise(
     terms: list[torch.Tensor], a_mult: torch.Tensor, b_mult: torch.Tensor, dense: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """MACs, ACs and input non-zeros per op (int64) from ``fold_group`` terms and host columns (float64)."""
-    a_bad, b_bad, a_work, b_work, ab_work, input_nnz = terms
+    a_bad, b_bad, a_work, b_work, ab_work, input_nnz, _ = terms
     a = (a_bad == 0).double()
     b = (b_bad == 0).double()
     na, nb = 1 - a, 1 - b

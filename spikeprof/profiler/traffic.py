@@ -73,7 +73,7 @@ def event_terms(
     ``a_mult`` / ``b_mult`` and ``op_bytes`` (R, 14): ``records.OpBytes`` rows with ``params``
     already times steps per call. First the event dataflow's ``TRAFFIC_COLUMNS``, then the
     ``OpGroup`` fields of each of the ``Synapses`` groups (each op falls in exactly one)."""
-    a_bad, b_bad, a_work, b_work, ab_work, in_nnz = terms
+    a_bad, b_bad, a_work, b_work, ab_work, _, in_events = terms
     (params, inputs, outputs, a_item, b_item, out_item, a_act, b_act,
      params_once, in_elems, out_elems, dense, taps, tap_acs) = op_bytes.unbind(1)
     a = (a_bad == 0).double()
@@ -88,7 +88,7 @@ def event_terms(
     state = event * 2 * acs * out_item
     traffic = [fallback, weights, state, fallback * params, fallback * inputs, fallback * outputs]
     return torch.cat([torch.stack(traffic, dim=1), _group_terms(
-        event, a_act * b_act, in_nnz, acs, params, params_once, in_elems, out_elems, dense, taps, tap_acs
+        event, a_act * b_act, in_events, acs, params, params_once, in_elems, out_elems, dense, taps, tap_acs
     )], dim=1)
 
 

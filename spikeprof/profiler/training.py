@@ -72,7 +72,8 @@ from spikeprof.profiler.assemble import Row, layer_profiles
 from spikeprof.profiler.attribution import PHASES, OwnerMap, PhasedCounters, TrainingMode, label_nodes
 from spikeprof.profiler.result import ProfileResult, UnclassifiedOp
 from spikeprof.profiler.scopes import CallLog, ModuleTable, ScopeStack, ScopeTracker
-from spikeprof.profiler.spikes import NeuronRecorder, spike_kind
+from spikeprof.profiler.frameworks import recognise
+from spikeprof.profiler.spikes import NeuronRecorder
 from spikeprof.profiler.synaptic import OperandClassifier
 from spikeprof.profiler.traffic import ADDRESS_BYTES
 
@@ -130,7 +131,7 @@ class TrainingProfiler:
             first.setdefault(name, i)
         self._row_module = [first[name] for name in self._row_names[:-1]]  # a module index per row
         row_modules = [modules[i] for i in self._row_module] + [types.SimpleNamespace()]
-        self._neurons = {i: k for i, m in enumerate(modules) if (k := spike_kind(m)) is not None}
+        self._neurons = {i: spec for i, m in enumerate(modules) if (spec := recognise(m)) is not None}
         self._op_rules = optable.rule_table(extra_rules)
         rule_table = leaves.module_rule_table(module_rules)
         self._leaf_rules = leaves.leaf_rules(modules, rule_table, set(self._neurons))

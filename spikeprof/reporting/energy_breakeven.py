@@ -32,7 +32,6 @@ from spikeprof.profiler.energy.breakeven import NET, ann_energy, breakeven, elig
 from spikeprof.profiler.energy.models import Context
 from spikeprof.profiler.energy.ranges import Range
 from spikeprof.profiler.result import LayerProfile
-from spikeprof.profiler.spikes import RESET_ADDS_PER_SPIKE
 from spikeprof.reporting.energy_models import EnergyModel, EnergyReport, context
 from spikeprof.reporting.rollouts import RolloutProfile
 
@@ -73,10 +72,13 @@ def silent(layer: LayerProfile) -> LayerProfile:
     """``layer`` with no spike anywhere: a neuron emits none (no reset adds, nothing routed); a layer
     with spike-driven ACs gets input density 0 (``breakeven.what_if``); any other layer as it is."""
     if layer.is_neuron:
-        resets = RESET_ADDS_PER_SPIKE * (layer.spikes_pos + layer.spikes_neg)
+        fired = layer.spikes_pos + layer.spikes_neg
+        reset_adds, reset_mults = (c * fired for c in layer.reset_per_spike)
         traffic = {flow: replace(t, spikes_routed=0) for flow, t in layer.traffic.items()}
-        return replace(layer, spikes_pos=0, spikes_neg=0, other_adds=max(layer.other_adds - resets, 0),
-                       neuron_ops=max(layer.neuron_ops - resets, 0), traffic=traffic, steps=())
+        return replace(layer, spikes_pos=0, spikes_neg=0, events=0,
+                       other_adds=max(layer.other_adds - reset_adds, 0),
+                       other_mults=max(layer.other_mults - reset_mults, 0),
+                       neuron_ops=max(layer.neuron_ops - reset_adds - reset_mults, 0), traffic=traffic, steps=())
     if layer.acs > 0 and layer.input_nnz > 0 and "event" in layer.traffic:
         return what_if(layer, 0.0)
     return layer

@@ -32,7 +32,6 @@ from spikeprof.profiler.energy.hardware import HardwareProfile, load_profile
 from spikeprof.profiler.energy.models import Context
 from spikeprof.profiler.energy.ranges import Range
 from spikeprof.profiler.result import DATAFLOWS, LayerProfile, StepProfile
-from spikeprof.profiler.spikes import RESET_ADDS_PER_SPIKE
 from spikeprof.reporting.rollouts import RolloutProfile
 
 SEPARATOR = ":"
@@ -130,15 +129,17 @@ def step_layer(layer: LayerProfile, step: StepProfile) -> LayerProfile:
     """Neuron ``layer`` at time step ``step.t`` alone: its outputs, spikes and traffic at t.
 
     Other ops are split by the engine's membrane rule: a cost per neuron-step (so shared in
-    proportion to the outputs at t) plus ``RESET_ADDS_PER_SPIKE`` adds per spike emitted at t.
+    proportion to the outputs at t) plus the layer's reset per non-zero output at t
+    (``LayerProfile.reset_per_spike``).
     """
     share = step.neuron_outputs / layer.neuron_outputs if layer.neuron_outputs else 0.0
     spikes, spikes_t = layer.spikes_pos + layer.spikes_neg, step.spikes_pos + step.spikes_neg
-    resets = RESET_ADDS_PER_SPIKE * spikes
-    adds = max(layer.other_adds - resets, 0) * share + RESET_ADDS_PER_SPIKE * spikes_t
+    reset_adds, reset_mults = layer.reset_per_spike
+    adds = max(layer.other_adds - reset_adds * spikes, 0) * share + reset_adds * spikes_t
+    mults = max(layer.other_mults - reset_mults * spikes, 0) * share + reset_mults * spikes_t
     return replace(
         layer, neuron_outputs=step.neuron_outputs, spikes_pos=step.spikes_pos, spikes_neg=step.spikes_neg,
-        other_adds=adds, other_mults=layer.other_mults * share, neuron_ops=layer.neuron_ops * share,
+        events=step.events, other_adds=adds, other_mults=mults, neuron_ops=layer.neuron_ops * share,
         steps=(step,), traffic=dict(step.traffic),
     )
 

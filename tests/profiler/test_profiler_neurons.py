@@ -158,7 +158,7 @@ def test_multi_step_neuron_returning_the_wrong_shape_is_a_clear_error():
             return torch.zeros(3, 2), None  # 3 rows cannot hold 2 steps of the same size
 
     model = nn.Sequential(Broken(steps_per_call=2))
-    with torch.no_grad(), profile(model), pytest.raises(SpikeprofError, match="steps_per_call=2"):
+    with torch.no_grad(), profile(model), pytest.raises(SpikeprofError, match="steps=2"):
         model(torch.zeros(4, 2))
 
 

@@ -108,12 +108,12 @@ def test_profiles_with_and_without_the_kernel_are_equal(monkeypatch):
     results = []
     for native in (True, False):
         if not native:
-            monkeypatch.setattr(nonzero, "count", lambda x, dims: None)
+            monkeypatch.setattr(nonzero, "count_flagged", lambda x, dims: None)
         forms = []
         side = synaptic._side
 
-        def spy(*args, _side=side, _forms=forms):
-            out = _side(*args)
+        def spy(*args, _side=side, _forms=forms, **kwargs):
+            out = _side(*args, **kwargs)
             _forms.append(out[2])
             return out
 
@@ -142,7 +142,7 @@ def _torch_spike_counts(spikes: torch.Tensor, steps: int):
 def test_native_spike_counts_per_step_equal_the_fold(kind, steps):
     spikes = _values(kind, (steps * 3, 7, 5), seed=steps)
     spikes[0, 0, 0] = float("-inf") if kind == "real" else spikes[0, 0, 0]  # an infinity counts by its sign
-    assert nonzero.spike_counts(spikes, steps) == _torch_spike_counts(spikes, steps)
+    assert nonzero.spike_counts(spikes, steps)[:2] == _torch_spike_counts(spikes, steps)
 
 
 def test_spike_counts_leave_nan_and_other_layouts_to_the_fold():
