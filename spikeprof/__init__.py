@@ -7,7 +7,11 @@ from typing import TYPE_CHECKING, Any
 __version__ = "0.1.0"
 
 if TYPE_CHECKING:
+    from spikeprof.profiler import profile as profile
+    from spikeprof.profiler import profile_model as profile_model
     from spikeprof.sim.envs import make_env as make_env
+
+_PROFILER = ("profile", "profile_model")
 
 
 def __getattr__(name: str) -> Any:
@@ -16,4 +20,8 @@ def __getattr__(name: str) -> Any:
         from spikeprof.sim.envs import make_env
 
         return make_env
+    if name in _PROFILER:
+        import spikeprof.profiler
+
+        return getattr(spikeprof.profiler, name)
     raise AttributeError(f"module 'spikeprof' has no attribute {name!r}")

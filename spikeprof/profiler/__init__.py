@@ -73,6 +73,7 @@ from spikeprof.profiler import frameworks, leaves, optable
 from spikeprof.profiler.assemble import Row, layer_profiles
 from spikeprof.profiler.counters import Counters
 from spikeprof.profiler.dispatch import CountingMode
+from spikeprof.profiler.driver import profile_model
 from spikeprof.profiler.result import LayerProfile, ProfileResult, StepProfile, Traffic, UnclassifiedOp
 from spikeprof.profiler.scopes import CallLog, ModuleTable, ScopeStack, ScopeTracker
 from spikeprof.profiler.spikes import NeuronRecorder, find_neurons
@@ -93,6 +94,7 @@ __all__ = [
     "TrainingResult",
     "UnclassifiedOp",
     "profile",
+    "profile_model",
     "profile_training",
 ]
 

@@ -7,8 +7,8 @@ from typing import NamedTuple
 
 from spikeprof.profiler import rules
 from spikeprof.profiler.counters import RawTotals
-from spikeprof.profiler.result import LayerProfile, StepProfile
 from spikeprof.profiler.frameworks import NeuronSpec
+from spikeprof.profiler.result import LayerProfile, StepProfile
 from spikeprof.profiler.traffic import layer_synapses, layer_traffic, step_traffic
 
 

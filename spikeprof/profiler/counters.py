@@ -185,7 +185,9 @@ class Counters:
         if self._pending >= FOLD_EVERY or self._pending_bytes >= FOLD_BYTES:
             self.fold()
 
-    def add_spikes(self, layer: int, t: int, spikes: torch.Tensor, steps: int = 1) -> tuple[bool, bool] | None:
+    def add_spikes(
+        self, layer: int, t: int, spikes: torch.Tensor, steps: int = 1
+    ) -> tuple[bool, bool] | None:
         """A neuron call emitted ``spikes`` for time steps ``t .. t + steps - 1``, stacked along dim 0
         in equal blocks (counted now or at the next fold). Returns (non-zero magnitudes differ, some
         output is negative) when counted now, else None."""

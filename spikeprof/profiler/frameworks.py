@@ -61,7 +61,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from typing import Union
 
 import torch
 from torch import nn
@@ -115,7 +114,7 @@ class NeuronSpec:
             raise SpikeprofError(f"spike kind {self.kind!r}; valid choices: {', '.join(SPIKE_KINDS)}")
 
 
-NeuronOverride = Mapping[type, Union[str, NeuronSpec]]
+NeuronOverride = Mapping[type, str | NeuronSpec]
 
 
 def _lineage(module: nn.Module) -> list[tuple[str, str]]:
@@ -287,7 +286,8 @@ def check_overrides(neurons: object) -> dict[type, str | NeuronSpec]:
             raise SpikeprofError(f"neurons: keys must be nn.Module classes, got {cls!r}")
         if not isinstance(value, NeuronSpec) and value not in SPIKE_KINDS:
             raise SpikeprofError(
-                f"neurons[{cls.__name__}] is {value!r}; valid choices: {', '.join(SPIKE_KINDS)} or a NeuronSpec"
+                f"neurons[{cls.__name__}] is {value!r}; valid choices: "
+                f"{', '.join(SPIKE_KINDS)} or a NeuronSpec"
             )
     return dict(neurons)
 
@@ -305,3 +305,36 @@ def layout_override(time_layout: object) -> Layout | None:
     raise SpikeprofError(
         f"time_layout is {time_layout!r}; valid choices: {', '.join(TIME_LAYOUTS)} or a callable"
     )
+
+
+def reset_state(module: nn.Module) -> bool:
+    """Reset ``module``'s own neuron state as its framework does (SpikingJelly ``MemoryModule.reset``,
+    sinabs ``StatefulLayer.reset_states``, snnTorch / spikeprof ``reset_mem`` of a neuron that keeps
+    its state); True if it had state to reset. norse modules keep none (state is passed in and out)."""
+    lineage = _lineage(module)
+    if _has(lineage, "spikingjelly", "MemoryModule"):
+        module.reset()
+        return True
+    if _has(lineage, "sinabs", "StatefulLayer"):
+        module.reset_states()
+        return True
+    if recognise(module) is not None and callable(getattr(module, "reset_mem", None)):
+        if getattr(module, "init_hidden", True):
+            module.reset_mem()
+            return True
+    return False
+
+
+def multi_step(module: nn.Module, spec: NeuronSpec) -> str | None:
+    """The input layout a neuron that runs a whole sequence per call takes, None for a single-step
+    one: ``"time-major"`` (SpikingJelly ``step_mode="m"``, norse ``SNN``, ``steps_per_call``),
+    ``"batch-major"`` (sinabs ``[B, T, ...]``) or ``"merged"`` (sinabs' squeeze layers ``[B*T, ...]``)."""
+    if spec.framework == "sinabs":
+        return "merged" if _has(_lineage(module), "sinabs", "SqueezeMixin") else "batch-major"
+    if spec.framework == "spikingjelly":
+        return "time-major" if getattr(module, "step_mode", "s") == "m" else None
+    if spec.framework == "norse":
+        return "time-major" if spec.layout is not None else None
+    steps = module.__dict__.get("steps_per_call", 1)
+    return "time-major" if steps != 1 else None
+

@@ -21,9 +21,16 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 
-from spikeprof.errors import check_choice
+from spikeprof.errors import SpikeprofError, check_choice
 
 DATAFLOWS = ("dense", "event")  # see ``spikeprof.profiler.traffic``
+NORMALISATIONS = ("sample", "forward", "step", "total")
+TABLES = ("layers", "steps")
+#: Integer columns of ``to_frame()`` that ``per=`` divides (counts); the rest are ratios or labels.
+COUNT_FIELDS = ("dense_macs", "macs", "acs", "synaptic_ops", "input_nnz", "input_numel", "norm_ops",
+                "softmax_ops", "scale_ops", "neuron_ops", "elementwise_ops", "other_adds", "other_mults",
+                "neuron_outputs", "spikes_pos", "spikes_neg", "events")
+STEP_COUNT_FIELDS = ("neuron_outputs", "spikes_pos", "spikes_neg", "events")
 
 
 def _ratio(num: int, den: int) -> float:
@@ -244,6 +251,98 @@ class ProfileResult:
         """Global spike density: all non-zero spikes / all neuron outputs, every layer and step."""
         spikes = sum(lay.spikes_pos + lay.spikes_neg for lay in self.neuron_layers)
         return _ratio(spikes, sum(lay.neuron_outputs for lay in self.neuron_layers))
+
+    @property
+    def time_steps(self) -> int:
+        """Time steps of the longest neuron sequence seen (max t + 1); 0 without neurons."""
+        return max((step.t + 1 for lay in self.neuron_layers for step in lay.steps), default=0)
+
+    def divisor(self, per: str | None = None) -> int:
+        """What counts are divided by for ``per`` (``NORMALISATIONS``; None: ``"sample"`` when
+        ``samples`` is known, else ``"forward"``): samples, root calls (``forwards``; in a manual
+        sequence one per time step), samples x ``time_steps``, or 1 (totals)."""
+        per = self.default_per if per is None else check_choice("per", per, NORMALISATIONS)
+        if per == "total":
+            return 1
+        if per == "forward":
+            return max(self.forwards, 1)
+        units = self.samples
+        if units is None:
+            raise SpikeprofError(
+                f'per="{per}" needs the number of samples, which this result does not know '
+                '(profile_model sets it); use per="forward" or "total"'
+            )
+        return max(units * (self.time_steps or 1 if per == "step" else 1), 1)
+
+    @property
+    def default_per(self) -> str:
+        return "sample" if self.samples is not None else "forward"
+
+    def to_frame(self, table: str = "layers", *, per: str | None = None):
+        """A tidy ``pandas.DataFrame``: one row per layer (``"layers"``) or per neuron layer and time
+        step t (``"steps"``); count columns divided by ``divisor(per)``, densities and rates as they
+        are (fractions, 0..1; NaN where they do not apply)."""
+        import pandas as pd
+
+        check_choice("table", table, TABLES)
+        n = self.divisor(per)
+        if table == "steps":
+            rows = [
+                {"layer": lay.name, "t": step.t, **{f: getattr(step, f) / n for f in STEP_COUNT_FIELDS},
+                 "density": step.density, "events_per_neuron_step": step.events_per_neuron_step,
+                 "pos_rate": step.pos_rate, "neg_rate": step.neg_rate}
+                for lay in self.neuron_layers for step in lay.steps
+            ]
+            return pd.DataFrame(rows, columns=["layer", "t", *STEP_COUNT_FIELDS, "density",
+                                               "events_per_neuron_step", "pos_rate", "neg_rate"])
+        labels = ("layer", "kind", "spike_kind", "neuron_model", "calls", "neuron_steps")
+        ratios = ("density", "events_per_neuron_step", "pos_rate", "neg_rate", "input_density", "neurons")
+        rows = []
+        for lay in self.layers:
+            row: dict = {"layer": lay.name, "kind": lay.kind, "spike_kind": lay.spike_kind or "",
+                         "neuron_model": lay.neuron_model, "calls": lay.calls,
+                         "neuron_steps": lay.neuron_steps}
+            row.update({f: getattr(lay, f) for f in ratios})
+            row.update({f: getattr(lay, f) / n for f in COUNT_FIELDS})
+            rows.append(row)
+        return pd.DataFrame(rows, columns=[*labels, *ratios, *COUNT_FIELDS])
+
+    def to_csv(self, folder, *, per: str | None = None) -> list:
+        """Write ``layers.csv`` and ``timesteps.csv`` (``to_frame`` tables, 10 significant digits) into
+        the existing ``folder``, atomically; returns the paths."""
+        from pathlib import Path
+
+        from spikeprof.files import atomic_write_text
+
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise SpikeprofError(f"not a folder: {folder}")
+        written = []
+        for table, name in (("layers", "layers.csv"), ("steps", "timesteps.csv")):
+            frame = self.to_frame(table, per=per)
+            text = frame.to_csv(index=False, float_format="%.10g", lineterminator="\n")
+            written.append(atomic_write_text(folder / name, text))
+        return written
+
+    def table(self, *, per: str | None = None) -> str:
+        """A plain-text table of the layers: densities in %, counts per ``per`` (see ``divisor``)."""
+        frame = self.to_frame(per=per)
+        shown = frame[["layer", "kind", "spike_kind", "density", "input_density", "dense_macs", "macs",
+                       "acs", "other_adds", "other_mults"]].copy()
+        for column in ("density", "input_density"):
+            shown[column] = [("" if math.isnan(v) else f"{100 * v:.2f} %") for v in shown[column]]
+        for column in ("dense_macs", "macs", "acs", "other_adds", "other_mults"):
+            shown[column] = [f"{v:,.6g}" for v in shown[column]]
+        per = self.default_per if per is None else per
+        head = f"{self.model}: counts per {per}; density = non-zero outputs / outputs"
+        return head + "\n" + shown.to_string(index=False)
+
+    def __repr__(self) -> str:
+        density = self.density
+        shown = "n/a" if math.isnan(density) else f"{100 * density:.2f} %"
+        return (f"ProfileResult(model={self.model!r}, samples={self.samples}, forwards={self.forwards}, "
+                f"layers={len(self.layers)}, neuron_layers={len(self.neuron_layers)}, density={shown}, "
+                f"macs={self.total('macs')}, acs={self.total('acs')}, unclassified={len(self.unclassified)})")
 
     @property
     def density_max(self) -> float:

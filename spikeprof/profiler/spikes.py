@@ -132,7 +132,8 @@ class NeuronRecorder:
                 raise SpikeprofError(
                     f"spiking neuron {self.names[index]!r} ran steps={steps!r} in one call ({order}) but "
                     f"returned spikes of shape {tuple(spk.shape)}, which do not hold them: time-major "
-                    "needs them along dim 0 ([T, B, ...] or [T*B, ...]), batch-major [B*T, ...] or [B, T, ...]"
+                    "needs them along dim 0 ([T, B, ...] or [T*B, ...]), batch-major [B*T, ...] or "
+                    "[B, T, ...]"
                 )
             spk = blocks
         kind = self.specs[index].kind

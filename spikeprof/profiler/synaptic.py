@@ -112,7 +112,8 @@ def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int
         if counted is not None:
             out, integer = counted
             if integer and counts:
-                values = x.abs().sum(dim=dims, dtype=torch.float64) if dims else x.abs().sum(dtype=torch.float64)
+                a = x.abs()
+                values = a.sum(dim=dims, dtype=torch.float64) if dims else a.sum(dtype=torch.float64)
                 nnz = out[1:].sum().reshape(1)
                 return INPUT, torch.cat([nnz, values.reshape(-1)]), "count"
             return INPUT, out, "native"
@@ -129,7 +130,8 @@ def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int
     if counts and role == INPUT:
         is_count = (bad != 0) & (_fraction(a) == 0)
         values = a.sum(dim=dims, dtype=torch.float64) if dims else a.sum(dtype=torch.float64)
-        return role, (torch.where(is_count, 0.0, bad), torch.where(is_count, values, sums), sums.sum()), "reduced"
+        pending = (torch.where(is_count, 0.0, bad), torch.where(is_count, values, sums), sums.sum())
+        return role, pending, "reduced"
     return role, (bad, sums), "reduced"
 
 

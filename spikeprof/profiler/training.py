@@ -70,9 +70,9 @@ from spikeprof.errors import SpikeprofError, check_choice
 from spikeprof.profiler import leaves, optable
 from spikeprof.profiler.assemble import Row, layer_profiles
 from spikeprof.profiler.attribution import PHASES, OwnerMap, PhasedCounters, TrainingMode, label_nodes
+from spikeprof.profiler.frameworks import recognise
 from spikeprof.profiler.result import ProfileResult, UnclassifiedOp
 from spikeprof.profiler.scopes import CallLog, ModuleTable, ScopeStack, ScopeTracker
-from spikeprof.profiler.frameworks import recognise
 from spikeprof.profiler.spikes import NeuronRecorder
 from spikeprof.profiler.synaptic import OperandClassifier
 from spikeprof.profiler.traffic import ADDRESS_BYTES

@@ -78,7 +78,8 @@ def silent(layer: LayerProfile) -> LayerProfile:
         return replace(layer, spikes_pos=0, spikes_neg=0, events=0,
                        other_adds=max(layer.other_adds - reset_adds, 0),
                        other_mults=max(layer.other_mults - reset_mults, 0),
-                       neuron_ops=max(layer.neuron_ops - reset_adds - reset_mults, 0), traffic=traffic, steps=())
+                       neuron_ops=max(layer.neuron_ops - reset_adds - reset_mults, 0), traffic=traffic,
+                       steps=())
     if layer.acs > 0 and layer.input_nnz > 0 and "event" in layer.traffic:
         return what_if(layer, 0.0)
     return layer

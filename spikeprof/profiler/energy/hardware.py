@@ -26,6 +26,7 @@ from pathlib import Path
 from spikeprof.errors import SpikeprofError
 from spikeprof.files import read_json
 from spikeprof.profiler.energy.ranges import Range, as_range, non_negative
+from spikeprof.profiler.energy.tables import MAX_PJ
 
 # Assumption, not a published figure: the high end of a value its source states only as a minimum
 # (Loihi's 23.6 pJ synop). 2x the minimum, chosen so the range shows the figure is a floor; give a
@@ -127,7 +128,10 @@ def load_profile(path: str | Path) -> HardwareProfile:
     "no separate figure". Required: ``source``, ``synaptic_op`` (not null), ``neuron_update``,
     ``spike_routed``; ``name`` defaults to the file's stem. Any problem (unreadable, not JSON, a
     missing, unknown, non-numeric or negative field) is a one-line SpikeprofError naming the field
-    and the file.
+    and the file. So is a value above ``tables.MAX_PJ`` (1e12 pJ: times a realistic event count it
+    would overflow), a ``synaptic_op`` whose low is 0 (the SNN / ANN ratios divide by it), and a name
+    of a built-in profile (``loihi``, ...: the reports would mix the two up). This is the one
+    validation: ``energy-models --profile`` and ``--energy-model hardware:FILE.json`` both call it.
     """
     path = Path(path)
     data = read_json(path, "hardware profile")
@@ -151,12 +155,26 @@ def load_profile(path: str | Path) -> HardwareProfile:
             values[key] = None
         else:
             try:
-                values[key] = as_range(value, f"field {key}")
+                values[key] = _checked_range(key, value)
             except SpikeprofError as exc:
                 raise SpikeprofError(f"hardware profile {path}: {exc}") from None
+    if values["name"] in PROFILES:
+        source = "its field name" if "name" in data else "its file name; it has no field name"
+        raise SpikeprofError(f"hardware profile {path} is named {values['name']!r} ({source}), like a "
+                             f"built-in profile ({', '.join(PROFILES)}); set field name to another name")
     for key in RANGE_FIELDS:
         values.setdefault(key, None)
     return HardwareProfile(**values)  # type: ignore[arg-type]
+
+
+def _checked_range(key: str, value: object) -> Range:
+    """A user field's Range: finite, non-negative, at most MAX_PJ; synaptic_op's low above 0."""
+    result = as_range(value, f"field {key}")
+    if result.high > MAX_PJ:
+        raise SpikeprofError(f"field {key} must be at most {MAX_PJ:g} pJ per event, got {result.high:g}")
+    if key == "synaptic_op" and not result.low > 0:
+        raise SpikeprofError(f"field {key} must be positive (pJ per synaptic op), got {result.low:g}")
+    return result
 
 
 def profile_energy(

@@ -14,6 +14,22 @@ from pathlib import Path
 from spikeprof.errors import SpikeprofError
 from spikeprof.files import read_json
 
+#: The largest energy per operation or event accepted, pJ (1 J). Far above any device (fp32 MAC:
+#: 4.6 pJ, SpiNNaker 1 neuron update: 26000 pJ), low enough that a value times a realistic op count
+#: (1e15) stays a finite float. Tables and hardware profiles both refuse anything above it.
+MAX_PJ = 1e12
+
+
+def check_pj(value: object, what: str) -> float:
+    """``value`` as a float if it is a finite positive number of pJ, at most ``MAX_PJ``, else a
+    one-line SpikeprofError naming ``what``."""
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not (number and math.isfinite(value) and value > 0):
+        raise SpikeprofError(f"{what} must be a positive pJ number, got {value!r}")
+    if value > MAX_PJ:
+        raise SpikeprofError(f"{what} must be at most {MAX_PJ:g} pJ, got {value!r}")
+    return float(value)
+
 
 @dataclass(frozen=True)
 class EnergyTable:
@@ -46,9 +62,7 @@ class EnergyTable:
         if e_mult is not None:
             values["e_mult"] = e_mult
         for key, value in values.items():
-            number = isinstance(value, (int, float)) and not isinstance(value, bool)
-            if not (number and math.isfinite(value) and value > 0):
-                raise SpikeprofError(f"energy table value {key} must be a positive pJ number, got {value!r}")
+            check_pj(value, f"energy table value {key}")
         if e_mult is None and not e_mac > e_ac:
             raise SpikeprofError(
                 f"e_mac ({e_mac}) must exceed e_ac ({e_ac}) to derive e_mult = e_mac - e_ac; give e_mult"
@@ -109,6 +123,12 @@ def resolve_table(
     if e_mac is not None:
         if spec is not None:
             raise SpikeprofError("give either an energy table or --e-mac/--e-ac, not both")
+        check_pj(e_mac, "--e-mac")
+        check_pj(e_ac, "--e-ac")
+        if not e_mac > e_ac:  # the command line has no --e-mult: a JSON table can give e_mult
+            raise SpikeprofError(f"--e-mac ({e_mac:g}) must exceed --e-ac ({e_ac:g}): the multiply energy "
+                                 "is --e-mac minus --e-ac; to give it separately use --energy-table "
+                                 "FILE.json with e_mult")
         return EnergyTable.custom(e_mac, e_ac)
     if spec is None:
         return TABLES[DEFAULT_TABLE]
