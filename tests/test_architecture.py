@@ -22,7 +22,8 @@ ALLOWED = {
     "sweep": {"errors", "files", "profiler", "sim", "nets", "rl", "reporting"},
     "cli": {"errors", "files", "profiler", "sim", "nets", "rl", "reporting", "sweep"},
 }
-FLAT = {"__init__.py", "errors.py", "files.py", "cbuild.py", "energy.py", "envs.py", "checkpoint.py"}
+FLAT = {"__init__.py", "errors.py", "files.py", "cbuild.py", "energy.py", "envs.py", "checkpoint.py",
+        "testing.py"}
 
 
 def _spikeprof_imports(path: Path) -> set[str]:

@@ -95,8 +95,55 @@ def _profile_all(loaded, episodes: int, seed: int, device: str, progress: bool, 
     return runs
 
 
+_MODEL_HELP = (
+    "Your own model instead of checkpoints: FILE.py:FACTORY, where FACTORY() returns an nn.Module "
+    "(repeatable; the file may define run(model, inputs) to drive it). Needs --inputs."
+)
+_INPUTS_HELP = (
+    "With --model: a tensor (or a list of tensors, one per batch) saved with torch.save, laid out as "
+    "--time-layout says."
+)
+_LAYOUT_HELP = (
+    "With --model: time-major [T, B, ...], batch-major [B, T, ...] or static [B, ...] (the same input "
+    "every step; the model loops over time itself unless --time-steps is given)."
+)
+
+
+def _user_runs(models: list[str], inputs: Path | None, time_layout: str, time_steps: int | None):
+    """``ModelRun`` of every --model on --inputs (bad input: one line, exit 2)."""
+    from spikeprof.reporting.user_models import profile_user_model
+
+    if inputs is None:
+        raise SpikeprofError("--model needs --inputs (a tensor saved with torch.save)")
+    if time_steps is not None and time_steps < 1:
+        raise SpikeprofError(f"--time-steps must be >= 1, got {time_steps}")
+    runs = [profile_user_model(spec, inputs, time_layout=time_layout, time_steps=time_steps)
+            for spec in models]
+    names = [run.name for run in runs]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise SpikeprofError(f"--model files must have distinct names; repeated: {', '.join(repeated)}")
+    return runs
+
+
+def _check_user_options(checkpoints, models, inputs) -> None:
+    if models and checkpoints:
+        raise SpikeprofError("give checkpoints or --model, not both")
+    if not models and not checkpoints:
+        raise SpikeprofError("give checkpoints (.pt) to profile, or --model FILE.py:FACTORY --inputs X.pt")
+    if inputs is not None and not models:
+        raise SpikeprofError("--inputs only goes with --model")
+
+
 def profile(
-    checkpoints: list[Path] = typer.Argument(..., help="Checkpoints (.pt) to profile and compare."),
+    checkpoints: list[Path] = typer.Argument(None, help="Checkpoints (.pt) to profile and compare.",
+                                             show_default=False),
+    model: list[str] = typer.Option([], "--model", help=_MODEL_HELP, show_default=False),
+    inputs: Path | None = typer.Option(None, "--inputs", help=_INPUTS_HELP, show_default=False),
+    time_layout: str = typer.Option("time-major", "--time-layout", help=_LAYOUT_HELP),
+    time_steps: int | None = typer.Option(None, "--time-steps", help="With --model: T (checked against "
+                                          "the inputs; required for static inputs stepped one by one).",
+                                          show_default=False),
     env: str | None = typer.Option(None, help="highway | roundabout (default: each checkpoint's)"),
     episodes: int = typer.Option(20, help="Greedy episodes per model; episode i resets with seed + i."),
     seed: int = typer.Option(0, help="Seed of the first episode (environment and rate encoder)."),
@@ -120,9 +167,14 @@ def profile(
              "training_step.csv.",
     ),
 ) -> None:
-    """Profile checkpoints over greedy rollouts: layers.csv, timesteps.csv, summary.csv/json, energy.csv,
-    breakeven.csv and PNGs."""
+    """Profile checkpoints over greedy rollouts, or your own model (--model) on its inputs: layers.csv,
+    timesteps.csv, summary.csv/json, energy.csv, breakeven.csv, report.md and PNGs."""
+    checkpoints = checkpoints or []
     with user_errors():
+        _check_user_options(checkpoints, model, inputs)
+        if model:
+            return _profile_user_models(model, inputs, time_layout, time_steps, out, energy_table, e_mac,
+                                        e_ac, energy_model, formats)
         from spikeprof.errors import check_choice, check_positive, check_seed
         from spikeprof.profiler.energy import resolve_table
         from spikeprof.reporting.energy_models import parse_specs
@@ -160,6 +212,33 @@ def profile(
         typer.echo(f"wrote {len(written)} files to {out}")
 
 
+def _profile_user_models(models, inputs, time_layout, time_steps, out, energy_table, e_mac, e_ac,
+                         energy_model, formats) -> None:
+    from spikeprof.errors import check_choice
+    from spikeprof.profiler.energy import resolve_table
+    from spikeprof.reporting.energy_models import parse_specs
+    from spikeprof.reporting.report import FORMATS, write_report
+    from spikeprof.reporting.user_models import parse_factory
+
+    for fmt in formats:
+        check_choice("format", fmt, FORMATS)
+    table = resolve_table(energy_table, e_mac, e_ac)
+    specs = parse_specs(energy_model)
+    for spec in models:
+        parse_factory(spec)
+    if out is None:
+        raise SpikeprofError("--model needs --out DIR (the report folder)")
+    out = check_out_folder(out)
+    runs = _user_runs(models, inputs, time_layout, time_steps)
+    out.mkdir(exist_ok=True)
+    run_info = {"models": list(models), "inputs": str(inputs), "time_layout": time_layout,
+                "time_steps": time_steps}
+    written = write_report(out, runs, table, formats=tuple(dict.fromkeys(("csv", "md", *formats))),
+                           run_info=run_info, energy_models=specs)
+    _print_summary(out / "summary.json")
+    typer.echo(f"wrote {len(written)} files to {out}")
+
+
 def _print_summary(summary_json: Path) -> None:
     """One row per model: behaviour, sparsity, and per selected estimator the energy per decision and the
     ratio to the reference ANN with their ranges, as written to summary.json."""
@@ -174,11 +253,14 @@ def _print_summary(summary_json: Path) -> None:
 
     summary = json.loads(summary_json.read_text())
     specs = [doc["spec"] for doc in summary["energy_models"]]
+    agents = any(row.get("return_mean") is not None for row in summary["models"])
     ann = summary["reference_ann"]
     vs = f", ratio to {ann} [low, high]" if ann else ""
     compute = summary["energy_table"]["name"]
-    table = Table(title=escape(f"per decision; energy uJ [low, high]{vs}; {compute} compute table"))
-    for column in ("model", "variant", "return", "crash/ep", "density % mean/max", "MACs (M)", "ACs (M)",
+    unit = "decision" if agents else "sample"
+    table = Table(title=escape(f"per {unit}; energy uJ [low, high]{vs}; {compute} compute table"))
+    behaviour = ("return", "crash/ep") if agents else ()
+    for column in ("model", "variant", *behaviour, "density % mean/max", "MACs (M)", "ACs (M)",
                    *specs, "unclassified"):
         table.add_column(column, justify="left" if column in ("model", "variant") else "right")
     for row in summary["models"]:
@@ -194,8 +276,9 @@ def _print_summary(summary_json: Path) -> None:
             ratio = None if row[f"vs_ann[{spec}]"] is None else Range(
                 row[f"vs_ann_low[{spec}]"], row[f"vs_ann[{spec}]"], row[f"vs_ann_high[{spec}]"])
             cells.append(escape(f"{uj(energy)}\n{times(ratio)}" if ann else uj(energy)))
+        shown = (f"{row['return_mean']:.2f}", f"{row['crash_rate']:.2f}") if agents else ()
         table.add_row(
-            row["model"], row["variant"], f"{row['return_mean']:.2f}", f"{row['crash_rate']:.2f}", density,
+            row["model"], row["variant"], *shown, density,
             f"{row['macs'] / 1e6:.3f}", f"{row['acs'] / 1e6:.3f}", *cells, str(row["unclassified_ops"]),
         )
     console = Console()
@@ -205,9 +288,15 @@ def _print_summary(summary_json: Path) -> None:
 
 
 def check(
-    checkpoints: list[Path] = typer.Argument(..., help="Checkpoints (.pt) to check."),
+    checkpoints: list[Path] = typer.Argument(None, help="Checkpoints (.pt) to check.", show_default=False),
     baseline: Path = typer.Option(..., "--baseline", help="Baseline JSON (see --write-baseline)."),
     rtol: float = typer.Option(0.05, help="Relative tolerance for every watched density and energy."),
+    layer_rtol: float | None = typer.Option(None, "--layer-rtol", help="Relative tolerance of the "
+                                            "per-layer values (default: --rtol).", show_default=False),
+    model: list[str] = typer.Option([], "--model", help=_MODEL_HELP, show_default=False),
+    inputs: Path | None = typer.Option(None, "--inputs", help=_INPUTS_HELP, show_default=False),
+    time_layout: str = typer.Option("time-major", "--time-layout", help=_LAYOUT_HELP),
+    time_steps: int | None = typer.Option(None, "--time-steps", help="With --model: T.", show_default=False),
     write_baseline: bool = typer.Option(False, "--write-baseline", help="Create or refresh the baseline."),
     episodes: int | None = typer.Option(None, help="With --write-baseline: episodes (default: 20)"),
     seed: int | None = typer.Option(None, help="With --write-baseline: seed (default: 0)"),
@@ -231,9 +320,15 @@ def check(
         from spikeprof.reporting import baseline as gate
         from spikeprof.reporting.energy_models import parse_specs
 
-        if not (math.isfinite(rtol) and rtol >= 0):
-            raise SpikeprofError(f"rtol must be a finite number >= 0, got {rtol}")
+        for flag, value in (("--rtol", rtol), ("--layer-rtol", layer_rtol)):
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                raise SpikeprofError(f"{flag} must be a finite number >= 0, got {value}")
+        checkpoints = checkpoints or []
+        _check_user_options(checkpoints, model, inputs)
         _check_device(device)
+        if model:
+            return _check_user_models(model, inputs, time_layout, time_steps, baseline, rtol, layer_rtol,
+                                      write_baseline, energy_table, energy_model, episodes, seed, env)
         if write_baseline:
             episodes = 20 if episodes is None else episodes
             seed = 0 if seed is None else seed
@@ -269,15 +364,63 @@ def check(
             )
         base = gate.read_baseline(baseline)
         runs = _run_gate_profiles(checkpoints, base.env, base.episodes, base.seed, device)
-        changes = gate.compare(base, runs, rtol)
+        if base.subject != "rollouts":
+            raise SpikeprofError(
+                f"baseline {baseline} gates users' models: check it with --model and --inputs"
+            )
+        changes = gate.compare(base, runs, rtol, layer_rtol)
         if changes:
-            typer.echo(gate.format_changes(changes, rtol))
+            typer.echo(gate.format_changes(changes, rtol, layer_rtol))
             raise typer.Exit(EXIT_MOVED)
         watched = sum(len(base.models[run.name]["layers"]) for run in runs)
         specs = ", ".join(model.spec for model in base.energy_models)
         energies = (f", energy models {specs}" if specs else " (this baseline records no energy "
                     "estimators: refresh it with --write-baseline to gate them)")
         typer.echo(f"OK: {len(runs)} models, {watched} layers within rtol {rtol:g} of {baseline}{energies}")
+
+
+def _check_user_models(models, inputs, time_layout, time_steps, baseline, rtol, layer_rtol, write_baseline,
+                       energy_table, energy_model, episodes, seed, env) -> None:
+    from spikeprof.profiler.energy import resolve_table
+    from spikeprof.reporting import baseline as gate
+    from spikeprof.reporting.energy_models import parse_specs
+    from spikeprof.reporting.user_models import parse_factory
+
+    wrong = [flag for flag, value in (("--episodes", episodes), ("--seed", seed), ("--env", env))
+             if value is not None]
+    if wrong:
+        raise SpikeprofError(f"{', '.join(wrong)} do not apply to --model (it profiles its --inputs)")
+    for spec in models:
+        parse_factory(spec)
+    if write_baseline:
+        if not baseline.expanduser().resolve().parent.is_dir():
+            raise SpikeprofError(f"output folder does not exist: {baseline.expanduser().resolve().parent}")
+        table = resolve_table(energy_table)
+        specs = parse_specs(energy_model)
+        runs = _user_runs(models, inputs, time_layout, time_steps)
+        nan = [f"{run.name}:{lay.name}" for run in runs for lay in run.result.neuron_layers
+               if lay.neuron_outputs and lay.density != lay.density]
+        if nan:
+            raise SpikeprofError(f"refusing to write a baseline: NaN densities in {', '.join(nan)}")
+        gate.write_baseline(baseline, runs, table, seed=None, episodes=None, env=None, energy_models=specs,
+                            subject="models")
+        typer.echo(f"wrote baseline {baseline}: {len(runs)} models, per sample, energy models "
+                   f"{', '.join(m.spec for m in specs)}")
+        return
+    if energy_table is not None or energy_model:
+        raise SpikeprofError("--energy-table and --energy-model only go with --write-baseline; "
+                             "check uses the baseline's")
+    base = gate.read_baseline(baseline)
+    if base.subject != "models":
+        raise SpikeprofError(f"baseline {baseline} gates checkpoints' rollouts, not --model: "
+                             "write one with --model ... --write-baseline")
+    runs = _user_runs(models, inputs, time_layout, time_steps)
+    changes = gate.compare(base, runs, rtol, layer_rtol)
+    if changes:
+        typer.echo(gate.format_changes(changes, rtol, layer_rtol))
+        raise typer.Exit(EXIT_MOVED)
+    watched = sum(len(base.models[run.name]["layers"]) for run in runs)
+    typer.echo(f"OK: {len(runs)} models, {watched} layers within rtol {rtol:g} of {baseline}")
 
 
 def _run_gate_profiles(checkpoints, env, episodes, seed, device):

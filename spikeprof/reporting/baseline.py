@@ -15,6 +15,9 @@ All per decision, energies in pJ (see ``spikeprof.reporting.columns``). A value 
 
 Format 2 added ``energy_models``; a format-1 baseline (none recorded) is still read and gates the
 format-1 values only (``Baseline.energy_models`` is empty; ``check`` says how to refresh it).
+Format 3 added ``subject``: ``"rollouts"`` (the agents: seed, episodes, scenario) or ``"models"``
+(users' models, ``spikeprof check --model`` and ``spikeprof.testing``: per sample, no seed or
+episodes; ``sources`` records each model's factory and inputs).
 """
 
 from __future__ import annotations
@@ -36,7 +39,8 @@ from spikeprof.reporting.rollouts import RolloutProfile
 from spikeprof.reporting.tables import layer_rows, summary_rows
 
 FORMAT = "spikeprof-baseline"
-FORMAT_VERSION = 2  # 2: energy_models
+FORMAT_VERSION = 3  # 2: energy_models; 3: subject (rollouts | models)
+SUBJECTS = ("rollouts", "models")
 #: The watched values, from the column registry (their order is the order written in the file).
 GLOBAL_METRICS = columns.SUMMARY_GATED
 LAYER_METRICS = columns.LAYER_GATED
@@ -47,12 +51,14 @@ class Baseline:
     """A parsed baseline file."""
 
     path: Path
-    seed: int
-    episodes: int
+    seed: int | None
+    episodes: int | None
     env: str | None
     table: energy.EnergyTable
     models: dict[str, dict[str, Any]]
     energy_models: tuple[EnergyModel, ...] = ()
+    subject: str = "rollouts"
+    sources: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -97,17 +103,20 @@ def write_baseline(
     runs: Sequence[RolloutProfile],
     table: energy.EnergyTable,
     *,
-    seed: int,
-    episodes: int,
+    seed: int | None,
+    episodes: int | None,
     env: str | None,
     energy_models: Sequence[EnergyModel] | None = None,
+    subject: str = "rollouts",
 ) -> None:
     """Create or replace the baseline at ``path`` from freshly profiled ``runs``; ``energy_models``: the
-    estimators whose central energies it records (None: the default selection)."""
+    estimators whose central energies it records (None: the default selection). ``subject``:
+    ``"models"`` for users' models (``ModelRun``: seed and episodes None)."""
     models = tuple(energy_models) if energy_models is not None else parse_specs(None)
     document = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
+        "subject": subject,
         "seed": seed,
         "episodes": episodes,
         "env": env,
@@ -115,6 +124,8 @@ def write_baseline(
         "energy_models": [model.spec for model in models],
         "models": _watched(runs, table, models),
     }
+    if subject == "models":
+        document["sources"] = {run.name: dict(getattr(run, "source", {})) for run in runs}
     atomic_write_text(Path(path), json_text(document))
 
 
@@ -146,11 +157,18 @@ def read_baseline(path: Path) -> Baseline:
         raise SpikeprofError(
             f"baseline {path} has format {version}, newer than this spikeprof reads ({FORMAT_VERSION})"
         )
+    subject = data.get("subject", "rollouts")
+    if subject not in SUBJECTS:
+        raise bad(f"subject is {subject!r}, not one of {', '.join(SUBJECTS)}")
     seed, episodes, env = data.get("seed"), data.get("episodes"), data.get("env")
-    if not isinstance(seed, int) or isinstance(seed, bool):
-        raise bad("seed is not an integer")
-    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
-        raise bad("episodes is not a positive integer")
+    if subject == "rollouts":
+        if not isinstance(seed, int) or isinstance(seed, bool):
+            raise bad("seed is not an integer")
+        if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
+            raise bad("episodes is not a positive integer")
+    sources = data.get("sources")
+    if sources is not None and not isinstance(sources, dict):
+        raise bad("sources is not an object")
     if env is not None and not isinstance(env, str):
         raise bad("env is not a string")
     table_data = data.get("energy_table")
@@ -190,17 +208,29 @@ def read_baseline(path: Path) -> Baseline:
             values.extend(metrics.values())
         if not all(_number(v) for v in values):
             raise bad(f"model {name!r} has a value that is not a finite number")
-    return Baseline(path, seed, episodes, env, table, models, energy_models)
+    return Baseline(path, seed, episodes, env, table, models, energy_models, subject, sources)
+
+
+def _global_watched(current: dict[str, Any], base: dict[str, Any]) -> set[str]:
+    """The global metrics to compare: all of the baseline's that this run computes (an estimator the
+    baseline records but the check did not select is not compared; a NaN value is)."""
+    return set(base["global"]) & (set(current["global"]) | set(GLOBAL_METRICS))
 
 
 def _moved(baseline: float, now: float, rtol: float) -> bool:
     return not abs(now - baseline) <= rtol * abs(baseline)
 
 
-def compare(baseline: Baseline, runs: Sequence[RolloutProfile], rtol: float) -> list[Change]:
-    """Watched values that moved beyond ``rtol``; a model or layer missing on either side is an error."""
-    if not (math.isfinite(rtol) and rtol >= 0):
-        raise SpikeprofError(f"rtol must be a finite number >= 0, got {rtol}")
+def compare(baseline: Baseline, runs: Sequence[RolloutProfile], rtol: float,
+            layer_rtol: float | None = None) -> list[Change]:
+    """Watched values that moved beyond ``rtol`` (per-layer values: beyond ``layer_rtol``, default
+    ``rtol``); a model or layer missing on either side is an error."""
+    layer_rtol = rtol if layer_rtol is None else layer_rtol
+    for name, value in (("rtol", rtol), ("layer_rtol", layer_rtol)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+            math.isfinite(value) and value >= 0
+        ):
+            raise SpikeprofError(f"{name} must be a finite number >= 0, got {value}")
     now = _watched(runs, baseline.table, baseline.energy_models)
     changes = []
     for name, current in now.items():
@@ -217,13 +247,15 @@ def compare(baseline: Baseline, runs: Sequence[RolloutProfile], rtol: float) -> 
             raise SpikeprofError(
                 f"model {name!r} layers differ from baseline {baseline.path}: {'; '.join(parts)}"
             )
-        for metric, value in current["global"].items():
-            if metric in base["global"] and _moved(base["global"][metric], value, rtol):
-                changes.append(Change(name, "", metric, base["global"][metric], value))
+        # A value the baseline watches that is missing now (NaN: weights or inputs gone bad) moved.
+        for metric, reference in base["global"].items():
+            value = current["global"].get(metric, math.nan)
+            if metric in _global_watched(current, base) and _moved(reference, value, rtol):
+                changes.append(Change(name, "", metric, reference, value))
         for layer, metrics in current["layers"].items():
-            for metric, value in metrics.items():
-                reference = base["layers"][layer].get(metric)
-                if reference is not None and _moved(reference, value, rtol):
+            for metric, reference in base["layers"][layer].items():
+                value = metrics.get(metric, math.nan)
+                if _moved(reference, value, layer_rtol):
                     changes.append(Change(name, layer, metric, reference, value))
         if sorted(current["unclassified"]) != sorted(base["unclassified"]):
             changes.append(
@@ -238,21 +270,33 @@ def compare(baseline: Baseline, runs: Sequence[RolloutProfile], rtol: float) -> 
     return changes
 
 
-def format_changes(changes: Sequence[Change], rtol: float) -> str:
-    """A readable table of what moved: model, layer, metric, baseline, now, change."""
+def _percent(relative: float) -> str:
+    """A relative change in %, with the digits that show it (``+0.0%`` never hides a move)."""
+    if math.isinf(relative):
+        return "new"
+    value = 100 * relative
+    if value == 0:
+        return "0%"
+    return f"{value:+.1f}%" if abs(value) >= 1 else f"{value:+.2g}%"
+
+
+def format_changes(changes: Sequence[Change], rtol: float, layer_rtol: float | None = None) -> str:
+    """A readable table of what moved: model, layer, metric, baseline, now, change (values with 10
+    significant digits, changes with enough to see them)."""
     header = ("model", "layer", "metric", "baseline", "now", "change")
     rows = [header] + [
         (
             c.model,
             c.layer or "(global)",
             c.metric,
-            f"{c.baseline:.6g}",
-            f"{c.now:.6g}",
-            "new" if math.isinf(c.relative) else f"{100 * c.relative:+.1f}%",
+            f"{c.baseline:.10g}",
+            f"{c.now:.10g}",
+            _percent(c.relative),
         )
         for c in changes
     ]
     widths = [max(len(row[i]) for row in rows) for i in range(len(header))]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip() for row in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    return f"{len(changes)} value(s) moved beyond rtol {rtol:g}:\n" + "\n".join(lines)
+    tolerance = f"rtol {rtol:g}" + (f", layer_rtol {layer_rtol:g}" if layer_rtol not in (None, rtol) else "")
+    return f"{len(changes)} value(s) moved beyond {tolerance}:\n" + "\n".join(lines)

@@ -75,7 +75,7 @@ def plot_energy_per_decision(target: Target, report: EnergyReport) -> None:
             ax.text(i, totals[i].high / 1e6 + 0.02 * top, text, ha="center", va="bottom", fontsize=6.5)
         ax.set_ylim(0, top * 1.45)
         ax.set_xticks(range(len(runs)), labels, fontsize=7)
-        ax.set_ylabel("µJ per decision")
+        ax.set_ylabel(f"µJ per {report.unit}")
         ax.set_title(model.spec, fontsize=10, fontweight="bold")
         ax.legend(fontsize=6.5, loc="upper left", ncol=3, frameon=False)
         ax.grid(axis="y", alpha=0.3)
@@ -83,7 +83,8 @@ def plot_energy_per_decision(target: Target, report: EnergyReport) -> None:
         axes[index // cols][index % cols].set_visible(False)
     ref = report.reference
     vs = f"; above each bar: total (µJ) and ratio to {ref.name} [low, high]" if ref is not None else ""
-    fig.suptitle(f"Energy per decision by estimator ({report.table.name} compute table)\nbars: components at "
+    fig.suptitle(f"Energy per {report.unit} by estimator ({report.table.name} compute table)\n"
+                 "bars: components at "
                  f"central constants; whiskers: every constant at its low..high end{vs}", fontsize=9)
     fig.tight_layout(rect=(0, 0, 1, 1 - 0.55 / height))
     save_png(fig, target)
@@ -173,7 +174,7 @@ def plot_breakeven(target: Target, report: EnergyReport, found: Sequence[NetLine
             ax.set_title(f"{run}: {spec}", fontsize=8.5)
             ax.set_xlabel("input spike density, % (log)", fontsize=7.5)
             if k % cols == 0:
-                ax.set_ylabel("µJ per decision (log)", fontsize=8)
+                ax.set_ylabel(f"µJ per {report.unit} (log)", fontsize=8)
             ax.tick_params(labelsize=7)
     shown = [ax for ax in axes.flat if ax.get_visible()]
     handles, labels = max((ax.get_legend_handles_labels() for ax in shown), key=lambda hl: len(hl[1]))

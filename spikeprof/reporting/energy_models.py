@@ -190,6 +190,11 @@ class EnergyReport:
     energies: Mapping[tuple[str, str], ModelEnergy]
     reference: RolloutProfile | None
 
+    @property
+    def unit(self) -> str:
+        """What the energies are per: ``"decision"`` (agents' rollouts) or ``"sample"`` (a user's model)."""
+        return getattr(self.runs[0], "unit", "decision") if self.runs else "decision"
+
     def of(self, run: RolloutProfile | str, model: EnergyModel | str) -> ModelEnergy:
         """The energy of ``run`` (or its name) under ``model`` (or its spec)."""
         name = run if isinstance(run, str) else run.name

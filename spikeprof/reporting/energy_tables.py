@@ -106,7 +106,7 @@ def markdown_energy(report: EnergyReport, breakeven: Sequence[dict[str, Any]]) -
     ref = report.reference.name if report.reference is not None else None
     names = [run.name for run in report.runs]
     lines = ["## Energy by estimator", "",
-             "Per decision, µJ: central [low, high] (every constant at its low / high end; interval "
+             f"Per {report.unit}, µJ: central [low, high] (every constant at its low / high end; interval "
              "arithmetic, constants independent, so a conservative bound, not a confidence interval)"
              + (f"; ratio to {ref} (its own ratio: 1)." if ref else "; no ann model profiled, so no ratios."),
              "", "| estimator | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]

@@ -57,12 +57,13 @@ def markdown_table(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> str:
 
 
 def markdown_report(
-    summary: Sequence[dict[str, Any]], layers: Sequence[dict[str, Any]], table_name: str, energy: str = ""
+    summary: Sequence[dict[str, Any]], layers: Sequence[dict[str, Any]], table_name: str, energy: str = "",
+    unit: str = "decision",
 ) -> str:
     """``report.md``: the models table, ``energy`` (the energy section), the layers table (columns marked
     ``in_markdown``; the models table's energy is the compute-only layerwise figure)."""
     return (
-        "# spikeprof profile\n\nPer decision; energy in pJ "
+        f"# spikeprof profile\n\nPer {unit}; energy in pJ "
         f"({table_name} table).\n\n## Models\n\n{markdown_table(summary, columns.SUMMARY_MARKDOWN)}\n"
         f"{energy + chr(10) if energy else ''}"
         f"## Layers\n\n{markdown_table(layers, columns.LAYER_MARKDOWN)}"
@@ -117,7 +118,8 @@ def write_report(
         text("layers.json", json_text(layers))
         text("timesteps.json", json_text(steps))
     if "md" in formats:
-        text("report.md", markdown_report(summary, layers, table.name, markdown_energy(report, breakeven)))
+        text("report.md", markdown_report(summary, layers, table.name, markdown_energy(report, breakeven),
+                                          unit=report.unit))
     for name, plot in _FIGURES:
         written.append(atomic_write(out / name, lambda handle, plot=plot: plot(handle, runs, table)))
     written += _energy_figures(out, report)

@@ -115,7 +115,8 @@ def summary_rows(runs: Sequence[RolloutProfile], table: energy.EnergyTable) -> l
                 "energy_other_pj": e.other_pj / n,
                 "energy_pj": e.total_pj / n,
                 "energy_pj_paper": paper,
-                "energy_pj_episode": energy.per_episode(e.total_pj / n, n, len(run.episodes)),
+                "energy_pj_episode": (energy.per_episode(e.total_pj / n, n, len(run.episodes))
+                                      if run.episodes else None),
                 "energy_vs_ann": None,
                 "energy_table": table.name,
                 "unclassified_ops": sum(op.calls for op in res.unclassified),

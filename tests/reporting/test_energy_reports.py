@@ -261,7 +261,8 @@ def test_the_gate_records_the_estimators_and_fails_when_an_energy_moves(tmp_path
     assert [m.spec for m in base.energy_models] == ["compute", "memory:event"]
     assert baseline.compare(base, profiled, 0.0) == []
     document = json.loads(path.read_text())
-    assert document["format_version"] == 2 and document["energy_models"] == ["compute", "memory:event"]
+    assert document["format_version"] == baseline.FORMAT_VERSION
+    assert document["energy_models"] == ["compute", "memory:event"]
     moved = copy.deepcopy(document)
     moved["models"]["ssa"]["global"]["energy_pj[memory:event]"] *= 1.06  # beyond rtol 0.05
     path.write_text(json.dumps(moved))
