@@ -9,6 +9,7 @@ import io
 import json
 import math
 import os
+import stat
 import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -19,11 +20,14 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
     """Call ``write(handle)`` on a temporary binary file next to ``path``, then rename it to ``path``.
 
     On any error (or Ctrl-C) the temporary file is removed and ``path`` is left as it was.
-    Returns ``path``.
+    The file gets the mode of the file it replaces, or for a new file ``0o666 & ~umask`` (what
+    ``open()`` gives; ``mkstemp`` alone would make it 0600). Returns ``path``.
     """
     path = Path(path)
+    mode = _new_mode(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        _set_mode(fd, tmp, mode)
         with os.fdopen(fd, "wb") as handle:
             write(handle)
         os.replace(tmp, path)
@@ -31,6 +35,35 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], None]) ->
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _umask() -> int:
+    """The process's umask: read from /proc where Linux has it, else set and restored at once."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _new_mode(path: Path) -> int:
+    """The permission bits ``path`` should end with: its own if it exists, else 0666 less the umask."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return 0o666 & ~_umask()
+
+
+def _set_mode(fd: int, tmp: str, mode: int) -> None:
+    if hasattr(os, "fchmod"):
+        os.fchmod(fd, mode)
+    else:  # pragma: no cover - Windows
+        os.chmod(tmp, mode)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
@@ -62,12 +95,26 @@ def csv_text(rows: Iterable[dict[str, Any]], columns: Sequence[str]) -> str:
 
 
 def read_csv(path: str | os.PathLike) -> list[dict[str, str]]:
-    """The rows of a CSV file with a header, as dicts of strings; ``[]`` if the file does not exist."""
+    """The rows of a CSV file with a header, as dicts of strings; ``[]`` if the file does not exist.
+
+    A file that is not UTF-8 text or not CSV (binary bytes, a NUL, an unreadable file) is a one-line
+    SpikeprofError naming it (a ``ValueError``, as UnicodeDecodeError was).
+    """
+    from spikeprof.errors import SpikeprofError
+
     path = Path(path)
     if not path.exists():
         return []
-    with open(path, newline="", encoding="utf-8") as handle:
-        return list(csv.DictReader(handle))
+    try:
+        with open(path, newline="", encoding="utf-8") as handle:
+            return list(csv.DictReader(handle))
+    except UnicodeDecodeError as exc:
+        raise SpikeprofError(f"{path} is not a UTF-8 text CSV file (byte {exc.start}: "
+                             f"{exc.reason})") from None
+    except csv.Error as exc:
+        raise SpikeprofError(f"{path} is not a readable CSV file: {exc}") from None
+    except OSError as exc:
+        raise SpikeprofError(f"cannot read {path}: {exc.strerror or exc}") from None
 
 
 def json_text(data: Any) -> str:
@@ -76,15 +123,27 @@ def json_text(data: Any) -> str:
 
 
 def read_json(path: str | os.PathLike, what: str) -> Any:
-    """The JSON value in ``path``; an unreadable file or invalid JSON is a one-line SpikeprofError
-    naming ``what`` (e.g. "energy table") and the file."""
+    """The JSON value in the user file ``path``: the one safe reader of every JSON file a user gives.
+
+    Any failure is a one-line SpikeprofError naming ``what`` (e.g. "energy table") and the file,
+    never a traceback: unreadable (missing, a folder, no permission), not UTF-8, invalid JSON, nested
+    too deeply for the parser (RecursionError, e.g. 200,000 ``[``), a number too long to convert.
+    """
     from spikeprof.errors import SpikeprofError
 
     path = Path(path)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise SpikeprofError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        detail = f"{exc.msg}, line {exc.lineno}" if isinstance(exc, json.JSONDecodeError) else str(exc)
-        raise SpikeprofError(f"{what} {path} is not valid JSON: {detail}") from None
+    except UnicodeDecodeError as exc:
+        raise SpikeprofError(f"{what} {path} is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SpikeprofError(f"{what} {path} is not valid JSON: {exc.msg}, line {exc.lineno}") from None
+    except RecursionError:
+        raise SpikeprofError(f"{what} {path} is not usable JSON: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise SpikeprofError(f"{what} {path} is not usable JSON: {detail}") from None

@@ -15,6 +15,7 @@ from spikeprof.cli._common import check_out_folder, user_errors
 from spikeprof.cli.options import dataclass_options
 from spikeprof.cli.train import CONFIG_ALIASES
 from spikeprof.rl.config import DQN_PRESETS, DQNConfig
+from spikeprof.sweep.grid import MAX_TRIALS
 
 EXIT_FAILED = 1
 EXIT_INTERRUPTED = 130
@@ -34,7 +35,8 @@ _COMPARE_HELP = "Paired comparison A,B: B - A per seed (default: ssa,ttsa when b
 @dataclass_options(DQNConfig, DQN_PRESETS, CONFIG_ALIASES)
 def sweep(
     variants: str = typer.Option(..., "--variants", help="Comma-separated variants, e.g. ann,ssa,ttsa."),
-    seeds: str = typer.Option(..., "--seeds", help="Training seeds: 0-4, 0,2,5 or 0-2,7."),
+    seeds: str = typer.Option(..., "--seeds", help="Training seeds: 0-4, 0,2,5 or 0-2,7. A sweep has at "
+                                                    f"most {MAX_TRIALS} trials (variants x seeds)."),
     out: Path = typer.Option(..., "--out", help="Sweep folder (created; a rerun continues it)."),
     env: str = typer.Option("highway", help="highway | roundabout"),
     preset: str = typer.Option("cpu", help="paper | cpu: simulation, images, DQN"),
@@ -80,13 +82,22 @@ def sweep(
 def aggregate(
     folder: Path = typer.Argument(..., help="Sweep folder (holds sweep.json and trials/)."),
     compare: str | None = typer.Option(None, "--compare", help=_COMPARE_HELP),
+    allow_missing: bool = typer.Option(
+        False, "--allow-missing",
+        help="Leave out trials whose files cannot be read (named on stderr) and aggregate the rest; "
+             "default: such a trial is an error (exit 2) and nothing is written."),
 ) -> None:
     """Recompute sweep.csv, aggregate.csv, aggregate_layers.csv, compare.csv and the plots from the
     trial folders."""
     with user_errors():
         from spikeprof.sweep.aggregate import aggregate as run_aggregate
 
-        tables = run_aggregate(folder, compare)
+        tables = run_aggregate(folder, compare, allow_missing=allow_missing)
+        for name, why in tables.left_out.items():
+            typer.echo(f"left out: {name}: {why}", err=True)
+        if tables.left_out:
+            typer.echo(f"{len(tables.left_out)} trials left out (--allow-missing): "
+                       f"{', '.join(tables.left_out)}", err=True)
         _print_tables(tables)
         typer.echo(f"wrote {len(tables.written)} files to {folder}")
 

@@ -129,6 +129,7 @@ class Profiler:
         address_bytes: int = ADDRESS_BYTES,
         neurons: frameworks.NeuronOverride | None = None,
         time_layout: str | frameworks.Layout | None = None,
+        count_inputs: bool | None = None,
     ):
         if not isinstance(model, nn.Module):
             raise SpikeprofError(f"can only profile a torch.nn.Module, got {type(model).__name__}")
@@ -143,6 +144,9 @@ class Profiler:
         self._op_rules = optable.rule_table(extra_rules)
         self._table = ModuleTable(model)
         self._neurons = find_neurons(model, frameworks.check_overrides(neurons))
+        if count_inputs is None:  # count tensors are events where the model makes them
+            count_inputs = any(s.kind == "count" or s.framework == "sinabs" for s in self._neurons.values())
+        self.count_inputs = bool(count_inputs)
         self._leaf_rules = leaves.leaf_rules(
             self._table.modules, leaves.module_rule_table(module_rules), set(self._neurons)
         )
@@ -169,7 +173,7 @@ class Profiler:
         self._mode = CountingMode(
             scope,
             self._counters,
-            OperandClassifier(self.model.parameters()),
+            OperandClassifier(self.model.parameters(), counts=self.count_inputs),
             names=self._table.names,
             op_rules=self._op_rules,
             leaf_rules=self._leaf_rules,
@@ -262,6 +266,7 @@ def profile(
     address_bytes: int = ADDRESS_BYTES,
     neurons: frameworks.NeuronOverride | None = None,
     time_layout: str | frameworks.Layout | None = None,
+    count_inputs: bool | None = None,
 ) -> Profiler:
     """Profile ``model`` inside a ``with`` block; see the module docstring.
 
@@ -280,6 +285,9 @@ def profile(
     sinabs, spikeprof; see ``frameworks``) does not know, or to override it. ``time_layout``:
     ``"time-major"`` | ``"batch-major"`` | ``fn(module, spikes) -> (steps, layout)``: how a neuron
     call's output holds its time steps, for every neuron (None: each framework's own).
+    ``count_inputs``: charge a count-valued operand (integer magnitudes, not all one: sinabs'
+    multi-spikes, sum-pooled spikes, event-count frames) value x fan-out ACs, as sinabs does, instead
+    of dense MACs; None (default): when the model has count neurons or sinabs neurons.
     """
     return Profiler(
         model,
@@ -290,4 +298,5 @@ def profile(
         address_bytes=address_bytes,
         neurons=neurons,
         time_layout=time_layout,
+        count_inputs=count_inputs,
     )

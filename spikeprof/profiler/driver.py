@@ -164,6 +164,7 @@ def profile_model(
     drive: str = "auto",
     neurons: frameworks.NeuronOverride | None = None,
     neuron_layout: str | frameworks.Layout | None = None,
+    count_inputs: bool | None = None,
     grad: bool = False,
     strict: bool = False,
     extra_rules: Mapping | None = None,
@@ -176,7 +177,8 @@ def profile_model(
     driven step by step). ``time_layout``: the inputs' layout (``INPUT_LAYOUTS``). ``drive``:
     ``DRIVES``. ``neurons``, ``strict``, ``extra_rules``, ``module_rules``, ``address_bytes``: as
     ``profile``; ``neuron_layout``: ``profile``'s ``time_layout`` (how neuron outputs hold their
-    steps). ``grad``: run with autograd on (default off: ``torch.no_grad``).
+    steps); ``count_inputs``: as ``profile``. ``grad``: run with autograd on (default off:
+    ``torch.no_grad``).
     """
     from spikeprof.profiler import profile
 
@@ -206,6 +208,7 @@ def profile_model(
     with context, profile(
         model, sequence="manual" if drive == "step" else "forward", strict=strict, extra_rules=extra_rules,
         module_rules=module_rules, address_bytes=address_bytes, neurons=neurons, time_layout=neuron_layout,
+        count_inputs=count_inputs,
     ) as prof:
         for x, (steps, _) in zip(batches, shapes, strict=True):
             with prof._outside():

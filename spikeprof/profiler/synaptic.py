@@ -53,9 +53,11 @@ def is_spike_tensor(x: torch.Tensor) -> bool:
 
 
 class OperandClassifier:
-    """Knows which parameters are spike tensors."""
+    """Knows which parameters are spike tensors, and whether count tensors are event inputs here
+    (``counts``: models with count neurons, sinabs', or ``profile(count_inputs=True)``)."""
 
-    def __init__(self, params: Iterable[torch.Tensor]):
+    def __init__(self, params: Iterable[torch.Tensor], counts: bool = False):
+        self.counts = counts
         # One host read per parameter at start-up, never in the hot path.
         self._param_spike = {p.untyped_storage().data_ptr(): is_spike_tensor(p.detach()) for p in params}
 
@@ -119,7 +121,7 @@ def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int
             return INPUT, out, "native"
     role, a = operand(x, classifier)
     if a is None or not hot or a.numel() < HOT_NUMEL:
-        return role, a, "copy"
+        return role, a, ("copy+" if counts and role == INPUT else "copy")
     nz = a.sign()
     if role == SPIKE_PARAM:
         bad = torch.zeros((), dtype=torch.float64, device=a.device)
@@ -159,8 +161,9 @@ def matmul_record(
     both = (a is not None and a.numel() > 0 and classifier.param_spike(a) is not False) and (
         b.numel() > 0 and classifier.param_spike(b) is not False
     )
-    ra, pa, fa = _side(a, classifier, (1,) if both else None, True, counts=not both)
-    rb, pb, fb = _side(b, classifier, (2,) if both else None, True, counts=not both)
+    counts = classifier.counts and not both
+    ra, pa, fa = _side(a, classifier, (1,) if both else None, True, counts=counts)
+    rb, pb, fb = _side(b, classifier, (2,) if both else None, True, counts=counts)
     in_numel = (a.numel() if ra == INPUT else 0) + (b.numel() if rb == INPUT else 0)
     key = MatmulKey("mm", ra, rb, (batch, m, k, n), fa, fb, _pending_dtype(pa), _pending_dtype(pb), b.device)
     b_item = b.element_size()
@@ -228,7 +231,7 @@ def conv_record(
     out_channels_per_group = w.shape[1] if transposed else w.shape[0] // groups
     # Both operands possibly spikes (rare): the coincidences need both masks, kept as copies.
     both = classifier.param_spike(w) is not False and x.numel() > 0 and w.numel() > 0
-    rx, ax, fx = _side(x, classifier, (0, 1), not both, counts=not both)
+    rx, ax, fx = _side(x, classifier, (0, 1), not both, counts=classifier.counts and not both)
     rw, aw, fw = _side(w, classifier, None, not both)
     uses_per_weight = x.shape[0] * prod(in_spatial if transposed else out_spatial)
     in_numel = (x.numel() if rx == INPUT else 0) + (w.numel() if rw == INPUT else 0)
@@ -283,10 +286,11 @@ def _stack(tensors: list[torch.Tensor]) -> torch.Tensor:
     return tensors[0].unsqueeze(0) if len(tensors) == 1 else torch.stack(tensors)
 
 
-def _side_terms(pending: list, role: int, form: str, shape: tuple[int, ...], dims, counts: bool = False):
+def _side_terms(pending: list, role: int, form: str, shape: tuple[int, ...], dims):
     """(``bad`` (R,), non-zeros summed over ``dims`` (R, ...), ``nz`` masks or None, the non-zeros (R,)
     where a record may be a count tensor, whose sums are then its values, or None), float64.
-    ``counts``: a count tensor (integer magnitudes, not one magnitude) is taken as one, bad 0."""
+    Form ``"copy+"``: a count tensor (integer magnitudes, not one magnitude) is taken as one, bad 0."""
+    counts = form == "copy+"
     r = len(pending)
     if form == "reduced":
         nnz = _stack([p[2] for p in pending]) if len(pending[0]) == 3 else None
@@ -342,11 +346,11 @@ def fold_group(key: MatmulKey | ConvKey, a_pending: list, b_pending: list) -> tu
         fa, fb = key.a_form, key.b_form
         if ra != DENSE:
             a_bad, a_sum, _, a_count = _side_terms(
-                a_pending, ra, fa, (batch, m, k), (1,) if both else None, counts=not both
+                a_pending, ra, fa, (batch, m, k), (1,) if both else None
             )
         if rb != DENSE:
             b_bad, b_sum, _, b_count = _side_terms(
-                b_pending, rb, fb, (batch, k, n), (2,) if both else None, counts=not both
+                b_pending, rb, fb, (batch, k, n), (2,) if both else None
             )
         if both:  # a_sum, b_sum: (R, batch, k) non-zeros of A and of B per inner index
             a_work, b_work = a_sum.sum(dim=(1, 2)), b_sum.sum(dim=(1, 2))
@@ -365,7 +369,7 @@ def fold_group(key: MatmulKey | ConvKey, a_pending: list, b_pending: list) -> tu
         nz_x = nz_w = None
         if ra != DENSE:
             # positions: (R, spatial...) non-zeros per input position
-            a_bad, positions, nz_x, a_count = _side_terms(a_pending, ra, fx, x_shape, (0, 1), counts=not both)
+            a_bad, positions, nz_x, a_count = _side_terms(a_pending, ra, fx, x_shape, (0, 1))
             fmap = conv_fanout_map(
                 x_shape[2:], out_spatial, w_shape[2:], stride, padding, dilation, transposed, device
             )
@@ -373,7 +377,7 @@ def fold_group(key: MatmulKey | ConvKey, a_pending: list, b_pending: list) -> tu
             a_work = (positions * fmap).sum(dim=spatial)
             a_nnz = positions.sum(dim=spatial)
         if rb != DENSE:
-            b_bad, b_work, nz_w, b_count = _side_terms(b_pending, rb, fw, w_shape, None, counts=not both)
+            b_bad, b_work, nz_w, b_count = _side_terms(b_pending, rb, fw, w_shape, None)
         if both:
             # Both operands may be spikes (rare: binary/ternary weights, or an activation used as
             # the weight): count coincidences with a real convolution of the two masks.

@@ -22,7 +22,6 @@ episodes; ``sources`` records each model's factory and inputs).
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -30,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from spikeprof.errors import SpikeprofError
-from spikeprof.files import atomic_write_text, json_text
+from spikeprof.files import atomic_write_text, json_text, read_json
 from spikeprof.profiler import energy
 from spikeprof.reporting import columns
 from spikeprof.reporting.energy_models import EnergyModel, energy_report, parse_specs
@@ -136,14 +135,9 @@ def _number(value: Any) -> bool:
 def read_baseline(path: Path) -> Baseline:
     """Parse and validate a baseline; any problem is a one-line ``SpikeprofError``."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SpikeprofError(f"baseline not found: {path} (create it with --write-baseline)") from None
-    except OSError as exc:
-        raise SpikeprofError(f"cannot read baseline {path}: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise SpikeprofError(f"baseline {path} is corrupt: not valid JSON ({exc})") from None
+    if not path.exists():
+        raise SpikeprofError(f"baseline not found: {path} (create it with --write-baseline)")
+    data = read_json(path, "baseline")
 
     def bad(what: str) -> SpikeprofError:
         return SpikeprofError(f"baseline {path} is corrupt: {what}")

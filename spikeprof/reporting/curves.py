@@ -23,7 +23,6 @@ outputs that are non-zero (0..1 in the CSV, % in the figure).
 from __future__ import annotations
 
 import csv
-import json
 import math
 import re
 from collections.abc import Callable, Sequence
@@ -32,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from spikeprof.errors import SpikeprofError, check_positive, check_seed
-from spikeprof.files import atomic_write, atomic_write_text, csv_text
+from spikeprof.files import atomic_write, atomic_write_text, csv_text, read_json
 from spikeprof.reporting.figures import Target, new_figure, save_png
 
 CURVE_COLUMNS = ("run", "variant", "step", "return_mean", "return_std", "crash_per_episode", "crash_per_step",
@@ -80,8 +79,8 @@ def read_run(folder: Path) -> RunCurves:
     missing = [name for name in ("config.json", "eval.csv") if not (folder / name).is_file()]
     if missing:
         raise SpikeprofError(f"{folder} is not a training run folder: no {' or '.join(missing)}")
+    config = read_json(folder / "config.json", "run config")
     try:
-        config = json.loads((folder / "config.json").read_text())
         variant, scenario, preset = (str(config[key]) for key in ("variant", "scenario", "preset"))
     except (ValueError, KeyError, TypeError) as exc:
         raise SpikeprofError(f"{folder / 'config.json'} is not a run config: {type(exc).__name__} "
@@ -98,7 +97,21 @@ def read_run(folder: Path) -> RunCurves:
 
 
 def _read_evals(path: Path) -> dict[int, dict[str, float]]:
-    with open(path, newline="") as f:
+    """eval.csv's rows by step; a file that is not UTF-8 CSV text, lacks a column or holds a
+    non-number is a SpikeprofError naming it."""
+    try:
+        return _parse_evals(path)
+    except UnicodeDecodeError as exc:
+        raise SpikeprofError(f"{path} is not a UTF-8 text CSV file (byte {exc.start}: "
+                             f"{exc.reason})") from None
+    except csv.Error as exc:
+        raise SpikeprofError(f"{path} is not a readable CSV file: {exc}") from None
+    except OSError as exc:
+        raise SpikeprofError(f"cannot read {path}: {exc.strerror or exc}") from None
+
+
+def _parse_evals(path: Path) -> dict[int, dict[str, float]]:
+    with open(path, newline="", encoding="utf-8") as f:
         reader = csv.DictReader(f)
         absent = [c for c in _EVAL_READ if c not in (reader.fieldnames or ())]
         if absent:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import datetime as _dt
 import os
 import pickle
+import warnings
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -111,7 +112,11 @@ _REFUSED = ("unsupported global", "trying to call reduce", "can only create new 
 
 def _read(path: Path, map_location: Any) -> Any:
     try:
-        return torch.load(path, map_location=map_location, weights_only=True)
+        with warnings.catch_warnings():
+            # torch warns about a raw pickle's protocol before refusing it; the refusal is our one
+            # line. Still weights_only: nothing in the file is executed.
+            warnings.filterwarnings("ignore", message=r".*pickle protocol", category=UserWarning)
+            return torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as exc:
         if any(marker in str(exc).lower() for marker in _REFUSED):
             raise SpikeprofError(

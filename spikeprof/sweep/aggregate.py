@@ -6,8 +6,9 @@ the same bytes):
 - ``sweep.csv``: one row per trial of the grid (:data:`SWEEP_COLUMNS`, then every numeric
   ``energy*`` column of the trials' ``profile/summary.csv``, pJ per decision unless the name says
   ``episode``). Behaviour comes from the trial's ``evaluate.csv`` (greedy episodes), counts and
-  energy from ``profile/summary.csv``; ``status`` is done, failed (with ``error``), unfinished or
-  pending (never started);
+  energy from ``profile/summary.csv``; ``status`` is done, failed (with ``error``), unfinished,
+  pending (never started) or unreadable (a trial file that cannot be read, left out by
+  ``--allow-missing``, with ``error``);
 - ``aggregate.csv``: per variant and metric, over the seeds of its finished trials: n, mean and
   IQM each with its 95 % stratified bootstrap interval (:mod:`spikeprof.sweep.stats`; empty for
   one seed), std (ddof 1), min, max;
@@ -17,6 +18,12 @@ the same bytes):
   both finished: mean difference, its bootstrap interval of the per-seed differences, and
   whether it excludes 0 (one seed: no interval, empty cells);
 - the figures of :mod:`spikeprof.sweep.plots`.
+
+A trial file that exists but cannot be used (not UTF-8, not CSV / JSON, a truncated ``trial.json``,
+a finished trial's empty ``eval.csv`` or ``evaluate.csv``) is a one-line SpikeprofError naming the
+file, raised before anything is written: a seed is never dropped silently. ``allow_missing=True``
+(``spikeprof aggregate --allow-missing``) aggregates the other trials and lists the ones left out
+(``SweepTables.left_out``).
 """
 
 from __future__ import annotations
@@ -28,10 +35,10 @@ from typing import Any
 import numpy as np
 
 from spikeprof.errors import SpikeprofError
-from spikeprof.files import atomic_write_text, csv_text, read_csv
+from spikeprof.files import atomic_write_text, csv_text, read_csv, read_json
 from spikeprof.sweep import stats
 from spikeprof.sweep.grid import SweepSpec, Trial, read_spec, trial_folder
-from spikeprof.sweep.trial import EVALUATE_CSV, PROFILE, read_status
+from spikeprof.sweep.trial import EVALUATE_CSV, PROFILE, TRIAL_JSON
 
 SWEEP_COLUMNS = (
     "trial", "variant", "seed", "status", "attempts", "error", "steps", "episodes",
@@ -64,6 +71,10 @@ class SweepTables:
     compare: list[dict[str, Any]]
     pair: tuple[str, str] | None
     written: list[Path] = field(default_factory=list)
+    #: Trials left out because a file of theirs could not be read (``allow_missing``): name -> why.
+    left_out: dict[str, str] = field(default_factory=dict)
+    #: The finished trials' ``profile/layers.csv`` rows, by trial name.
+    layer_rows: dict[str, list[dict[str, str]]] = field(default_factory=dict)
 
     def done(self, variant: str | None = None) -> list[dict[str, Any]]:
         """The finished trials' rows (of ``variant``)."""
@@ -84,11 +95,50 @@ def resolve_pair(spec: SweepSpec, pair: str | None) -> tuple[str, str] | None:
     return names  # type: ignore[return-value]
 
 
-def trial_row(spec: SweepSpec, trial: Trial, folder: Path) -> tuple[dict[str, Any], dict[str, float]]:
-    """A trial's ``sweep.csv`` row (behaviour and counts only when it is done) and its energy columns."""
-    from spikeprof.rl.rollout import EpisodeStats, summarize
+def read_trial_status(folder: Path) -> dict[str, Any]:
+    """The trial's ``trial.json``; ``{}`` when absent (never started). One that exists but is not a
+    JSON object (truncated, binary, ...) is a SpikeprofError naming it."""
+    path = folder / TRIAL_JSON
+    if not path.exists():
+        return {}
+    status = read_json(path, "trial status")
+    if not isinstance(status, dict) or not isinstance(status.get("status", ""), str):
+        raise SpikeprofError(f"trial status {path} is not a JSON object with a string status")
+    return status
 
-    status = read_status(folder)
+
+def _rows(path: Path, what: str) -> list[dict[str, str]]:
+    """A finished trial's CSV: its rows; a missing or empty file is a SpikeprofError naming it."""
+    rows = read_csv(path)
+    if not rows:
+        state = "does not exist" if not path.exists() else "has no rows"
+        raise SpikeprofError(f"{path} {state} ({what}) although the trial is done")
+    return rows
+
+
+def _cells(path: Path, line: int, parse: Any, row: dict[str, str]) -> Any:
+    """``parse(row)``; a missing column or a cell that is not a number: SpikeprofError naming the line."""
+    try:
+        return parse(row)
+    except (KeyError, TypeError, ValueError) as exc:
+        detail = f"{type(exc).__name__}: {exc}"
+        raise SpikeprofError(f"{path}, line {line}: not a readable row ({detail})") from None
+
+
+def _read_layers(path: Path) -> list[dict[str, str]]:
+    """A finished trial's ``profile/layers.csv``; a density cell that is not a number: SpikeprofError."""
+    rows = read_csv(path)
+    for line, row in enumerate(rows, start=2):
+        if row.get("density") not in (None, "") and _number(row["density"]) is None:
+            raise SpikeprofError(f"{path}, line {line}: density {row['density']!r} is not a number")
+    return rows
+
+
+def trial_row(spec: SweepSpec, trial: Trial, folder: Path) -> tuple[dict[str, Any], dict[str, float]]:
+    """A trial's ``sweep.csv`` row (behaviour and counts only when it is done) and its energy columns.
+
+    A file of a finished trial that cannot be read or holds no rows: SpikeprofError naming it."""
+    status = read_trial_status(folder)
     state = status.get("status")
     row: dict[str, Any] = {
         "trial": trial.name, "variant": trial.variant, "seed": trial.seed,
@@ -98,19 +148,23 @@ def trial_row(spec: SweepSpec, trial: Trial, folder: Path) -> tuple[dict[str, An
     }
     if state != "done":
         return row, {}
-    episodes = [EpisodeStats(int(r["episode"]), int(r["seed"]), float(r["return"]), int(r["length"]),
-                             bool(int(r["crashed"])), int(r["crashes"]), float(r["mean_speed"]))
-                for r in read_csv(folder / EVALUATE_CSV)]
-    if not episodes:
-        raise SpikeprofError(f"{folder / EVALUATE_CSV} has no episodes although {trial.name} is done")
+    from spikeprof.rl.rollout import EpisodeStats, summarize
+
+    path = folder / EVALUATE_CSV
+    episodes = [_cells(path, line, lambda r: EpisodeStats(
+        int(r["episode"]), int(r["seed"]), float(r["return"]), int(r["length"]), bool(int(r["crashed"])),
+        int(r["crashes"]), float(r["mean_speed"])), r)
+        for line, r in enumerate(_rows(path, "the evaluation episodes"), start=2)]
     summary = summarize(episodes)
     row.update(episodes=summary["episodes"], return_mean=summary["return_mean"],
                return_std=summary["return_std"], crash_rate=summary["crash_per_episode"],
                crash_per_step=summary["crash_per_step"], speed_mean=summary["speed_mean"],
                length_mean=summary["length_mean"])
-    evals = read_csv(folder / "eval.csv")
-    if evals:
-        row.update(steps=int(evals[-1]["step"]), train_eval_return=float(evals[-1]["return_mean"]))
+    path = folder / "eval.csv"
+    evals = _rows(path, "the training's evaluations")
+    row.update(_cells(path, len(evals) + 1, lambda r: {"steps": int(r["step"]),
+                                                       "train_eval_return": float(r["return_mean"])},
+                      evals[-1]))
     profiled = read_csv(folder / PROFILE / "summary.csv")
     if len(profiled) != 1:
         raise SpikeprofError(f"{folder / PROFILE / 'summary.csv'} should hold one model, "
@@ -122,18 +176,38 @@ def trial_row(spec: SweepSpec, trial: Trial, folder: Path) -> tuple[dict[str, An
     return row, energy
 
 
-def aggregate(out: Path, pair: str | None = None, *, write: bool = True) -> SweepTables:
-    """Read every trial folder of the sweep in ``out``, compute the tables and (``write``) write them."""
+def aggregate(out: Path, pair: str | None = None, *, write: bool = True,
+              allow_missing: bool = False) -> SweepTables:
+    """Read every trial folder of the sweep in ``out``, compute the tables and (``write``) write them.
+
+    Every trial file is read before anything is written. One that cannot be read raises a
+    SpikeprofError naming it; with ``allow_missing`` that trial is left out instead (status
+    ``unreadable`` in ``sweep.csv``, listed in ``SweepTables.left_out``).
+    """
     spec = read_spec(out)
     chosen = resolve_pair(spec, pair)
     rows, energy_columns = [], []
+    left_out: dict[str, str] = {}
+    layer_rows: dict[str, list[dict[str, str]]] = {}
     for trial in spec.trials:
-        row, energy = trial_row(spec, trial, trial_folder(out, trial))
+        folder = trial_folder(out, trial)
+        try:
+            row, energy = trial_row(spec, trial, folder)
+            if row["status"] == "done":
+                layer_rows[trial.name] = _read_layers(folder / PROFILE / "layers.csv")
+        except SpikeprofError as exc:
+            if not allow_missing:
+                raise SpikeprofError(f"trial {trial.name}: {exc} (spikeprof aggregate --allow-missing "
+                                     "leaves such trials out)") from None
+            left_out[trial.name] = str(exc)
+            row, energy = {"trial": trial.name, "variant": trial.variant, "seed": trial.seed,
+                           "status": "unreadable", "error": str(exc)}, {}
         energy_columns += [k for k in energy if k not in energy_columns]
         rows.append({**row, **energy})
-    tables = SweepTables(spec, rows, energy_columns, [], [], [], chosen)
+    tables = SweepTables(spec, rows, energy_columns, [], [], [], chosen, left_out=left_out,
+                         layer_rows=layer_rows)
     tables.aggregate = _aggregate_rows(tables)
-    tables.layers = _layer_rows(tables, out)
+    tables.layers = _layer_rows(tables)
     tables.compare = _compare_rows(tables) if chosen else []
     if write:
         _write(out, tables)
@@ -166,15 +240,15 @@ def _summary(pairs: list[tuple[int, float]], scenario: str) -> dict[str, Any]:
             "min": float(values.min()), "max": float(values.max())}
 
 
-def _layer_rows(tables: SweepTables, out: Path) -> list[dict[str, Any]]:
+def _layer_rows(tables: SweepTables) -> list[dict[str, Any]]:
     result = []
     for variant in tables.spec.variants:
         per_layer: dict[str, list[tuple[int, float]]] = {}
         for row in tables.done(variant):
-            trial = Trial(variant, row["seed"])
-            for layer in read_csv(trial_folder(out, trial) / PROFILE / "layers.csv"):
-                if layer.get("density") not in (None, ""):
-                    per_layer.setdefault(layer["layer"], []).append((row["seed"], float(layer["density"])))
+            for layer in tables.layer_rows.get(row["trial"], []):
+                density = _number(layer.get("density"))
+                if density is not None and layer.get("layer") is not None:
+                    per_layer.setdefault(layer["layer"], []).append((row["seed"], density))
         for name, pairs in per_layer.items():
             s = _summary(pairs, tables.spec.scenario)
             result.append({"variant": variant, "layer": name, "n": s["n"], "seeds": s["seeds"],

@@ -31,6 +31,8 @@ TRIALS = "trials"
 IDENTITY = ("variants", "seeds", "scenario", "preset", "episodes", "episode_seed", "dqn")
 #: The keys that may grow between runs (more seeds, more variants).
 GRID = ("variants", "seeds")
+#: The most trials (variants x seeds) one sweep may have: more is refused before anything starts.
+MAX_TRIALS = 10_000
 
 
 @dataclass(frozen=True)
@@ -97,34 +99,52 @@ def parse_variants(text: str) -> tuple[str, ...]:
     return names
 
 
-_SEED_ITEM = re.compile(r"^(\d+)(?:-(\d+))?$")
+_SEED_ITEM = re.compile(r"^([0-9]{1,20})(?:-([0-9]{1,20}))?$")
 
 
-def parse_seeds(text: str) -> tuple[int, ...]:
+def parse_seeds(text: str, limit: int = MAX_TRIALS) -> tuple[int, ...]:
     """``"0-4"`` -> ``(0, 1, 2, 3, 4)``; ``"0,2,7-8"`` -> ``(0, 2, 7, 8)``.
 
-    Empty, descending (``4-1``), non-numeric or repeated seeds: SpikeprofError.
+    Empty, descending (``4-1``), non-numeric or repeated seeds, or more than ``limit`` seeds
+    (:data:`MAX_TRIALS`): SpikeprofError. Linear in the number of seeds; a range is counted before
+    it is expanded, so ``0-99999999999`` is refused at once.
     """
     seeds: list[int] = []
     for item in text.split(","):
         match = _SEED_ITEM.match(item.strip())
         if match is None:
             raise SpikeprofError(f"--seeds takes non-negative integers and ranges like 0-4 or 0,2,5, "
-                                 f"got {text!r}")
+                                 f"got {_short(text)!r}")
         first = int(match.group(1))
         last = int(match.group(2)) if match.group(2) is not None else first
         if last < first:
             raise SpikeprofError(f"--seeds range {item.strip()!r} is empty (it counts down); "
                                  f"write {last}-{first}")
+        if len(seeds) + last - first + 1 > limit:
+            raise SpikeprofError(f"--seeds {_short(text)} gives more than {limit} seeds; a sweep has at "
+                                 f"most {MAX_TRIALS} trials (variants x seeds)")
         seeds.extend(range(first, last + 1))
     _refuse_repeats("seed", seeds)
     return tuple(seeds)
 
 
+def _short(text: str, limit: int = 60) -> str:
+    """``text`` cut to ``limit`` characters for an error line."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _refuse_repeats(kind: str, values: Any) -> None:
-    repeated = sorted({v for v in values if list(values).count(v) > 1})
+    """Refuse repeated values (linear: one pass with a set); the message names the first few."""
+    seen: set[Any] = set()
+    repeated: dict[Any, None] = {}
+    for value in values:
+        if value in seen:
+            repeated[value] = None
+        seen.add(value)
     if repeated:
-        raise SpikeprofError(f"repeated {kind}(s): {', '.join(map(str, repeated))}")
+        shown = sorted(repeated)
+        more = f", ... ({len(shown)} in all)" if len(shown) > 10 else ""
+        raise SpikeprofError(f"repeated {kind}(s): {', '.join(map(str, shown[:10]))}{more}")
 
 
 def make_spec(variants: str, seeds: str, scenario: str, preset: str, episodes: int,
@@ -134,6 +154,10 @@ def make_spec(variants: str, seeds: str, scenario: str, preset: str, episodes: i
     from spikeprof.sim.presets import SCENARIOS
 
     spec_variants, spec_seeds = parse_variants(variants), parse_seeds(seeds)
+    if len(spec_variants) * len(spec_seeds) > MAX_TRIALS:
+        raise SpikeprofError(f"{len(spec_variants)} variants x {len(spec_seeds)} seeds is "
+                             f"{len(spec_variants) * len(spec_seeds)} trials; a sweep has at most "
+                             f"{MAX_TRIALS}")
     check_choice("env", scenario, SCENARIOS)
     check_positive("episodes", episodes)
     check_seed(episode_seed, "--episode-seed")

@@ -20,6 +20,16 @@ Ray 2.60 clusters use token authentication: to join one by address, the driver n
 
 Ctrl-C: Tune stops the running trials (their training keeps its last checkpoint) and the driver
 writes the tables of what finished; a second Ctrl-C stops at once.
+
+A killed driver (SIGKILL, or a SIGTERM that lands outside Python): Ray's gcs_server and raylet die
+with it, but its DashboardAgent and RuntimeEnvAgent (children of the raylet; they are started even
+with ``include_dashboard=False``) notice the raylet's death only to try to report it to the dead GCS,
+and Ray waits 60 s for that (``ray._private.process_watcher.report_raylet_error_logs``, a fixed
+timeout no setting changes). So the local instance is started with a reaper (:func:`start_reaper`):
+a small process in its own session that records the driver's descendant processes every 0.5 s and,
+once the driver is gone (its pipe closes), ends those still running (SIGTERM, SIGKILL after 3 s).
+Linux only (it reads /proc); elsewhere the agents may linger up to that minute. A driver stopped
+by SIGTERM or SIGINT in Python shuts Ray down itself (``ray.shutdown`` in :func:`run_trials`).
 """
 
 from __future__ import annotations
@@ -27,6 +37,8 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import subprocess
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -71,6 +83,59 @@ def check_resources(cpus: int | None, cpus_per_trial: int, max_failures: int, ad
         raise SpikeprofError(f"--cpus-per-trial {cpus_per_trial} exceeds --cpus {cpus}: no trial could start")
 
 
+# The reaper (see the module docstring): stdin is a pipe from the driver, EOF = the driver is gone.
+_REAPER = r"""
+import os, select, signal, sys, time
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+driver, me, known = int(sys.argv[1]), os.getpid(), {}
+
+def table():
+    procs = {}
+    for name in os.listdir("/proc"):
+        try:
+            with open(f"/proc/{name}/stat", "rb") as handle:
+                fields = handle.read().rsplit(b")", 1)[1].split()
+            procs[int(name)] = (int(fields[1]), fields[19], fields[0])  # ppid, start time, state
+        except (OSError, ValueError, IndexError):
+            pass
+    return procs
+
+def alive(procs):
+    return [pid for pid, start in known.items() if pid in procs and procs[pid][1] == start
+            and procs[pid][2] != b"Z"]
+
+while not (select.select([0], [], [], 0.5)[0] and not os.read(0, 1)):
+    procs, front = table(), [driver]
+    while front:
+        parent = front.pop()
+        for pid, (ppid, start, _) in procs.items():
+            if ppid == parent and pid != me:
+                known[pid] = start
+                front.append(pid)
+for sig, wait in ((signal.SIGTERM, 3.0), (signal.SIGKILL, 0.0)):
+    for pid in alive(table()):
+        try:
+            os.kill(pid, sig)
+        except OSError:
+            pass
+    deadline = time.monotonic() + wait
+    while alive(table()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+"""
+_reaper: subprocess.Popen | None = None
+
+
+def start_reaper() -> subprocess.Popen | None:
+    """Start (once per process) the reaper that ends this process's descendants when it dies, by
+    any signal (see the module docstring). None where there is no /proc (not Linux)."""
+    global _reaper
+    if _reaper is None and os.path.isdir("/proc/self"):
+        _reaper = subprocess.Popen([sys.executable, "-c", _REAPER, str(os.getpid())], stdin=subprocess.PIPE,
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                   start_new_session=True)
+    return _reaper
+
+
 def connect(address: str | None, cpus: int | None) -> None:
     """Start the local Ray instance or join the cluster at ``address``; unreachable: SpikeprofError."""
     if address is not None:
@@ -86,6 +151,7 @@ def connect(address: str | None, cpus: int | None) -> None:
     env_vars = {k: os.environ[k] for k in FORWARDED if k in os.environ}
     common = {"log_to_driver": False, "logging_level": logging.ERROR, "runtime_env": {"env_vars": env_vars}}
     if address is None:
+        start_reaper()
         ray.init(address="local", num_cpus=cpus or os.cpu_count() or 1, include_dashboard=False,
                  object_store_memory=200 * 1024**2, **common)
         return

@@ -120,7 +120,8 @@ def test_count_valued_inputs_are_charged_value_times_fan_out_on_both_paths(monke
     x_lin = torch.randint(0, 4, (7, 6)).float()
     x_conv = torch.randint(0, 3, (2, 2, 6, 6)).float()
     big = torch.randint(0, 3, (40, 2, 32, 32)).float()  # large enough for the "reduced" form
-    with torch.no_grad(), warnings.catch_warnings(), profile(nn.ModuleList([fc, conv])) as prof:
+    both = nn.ModuleList([fc, conv])
+    with torch.no_grad(), warnings.catch_warnings(), profile(both, count_inputs=True) as prof:
         warnings.simplefilter("ignore")
         fc(x_lin)
         conv(x_conv)
@@ -132,11 +133,16 @@ def test_count_valued_inputs_are_charged_value_times_fan_out_on_both_paths(monke
     expected = sum(int(nn.functional.conv2d(x.double(), ones, None, 2, 1).sum()) for x in (x_conv, big))
     assert result.layer("1").acs == expected and result.layer("1").macs == 0
     # a fraction anywhere makes it real-valued: dense MACs
-    with torch.no_grad(), warnings.catch_warnings(), profile(fc) as prof:
+    with torch.no_grad(), warnings.catch_warnings(), profile(fc, count_inputs=True) as prof:
         warnings.simplefilter("ignore")
         fc(x_lin + 0.5 * (torch.arange(6) == 2))
     layer = prof.result().layer("(root)")
     assert layer.acs == 0 and layer.macs == 7 * 6 * 5
+    # off by default for a model without count (or sinabs) neurons: integer inputs are real-valued
+    with torch.no_grad(), warnings.catch_warnings(), profile(fc) as prof:
+        warnings.simplefilter("ignore")
+        fc(x_lin)
+    assert prof.result().layer("(root)").macs == 7 * 6 * 5
 
 
 def test_an_unrecognised_neuron_with_spiking_inputs_warns_and_names_the_layers():

@@ -141,7 +141,7 @@ def test_check_exits_2_on_corrupt_missing_or_mismatched_baselines(tmp_path, chec
     corrupt = tmp_path / "corrupt.json"
     corrupt.write_text('{"format": "spikeprof-baseline", "format_version": 1, "seed": 0, ')
     cases = [
-        (corrupt, "is corrupt: not valid JSON"),
+        (corrupt, "is not valid JSON"),
         (tmp_path / "absent.json", "baseline not found"),
     ]
     for path, message in cases:
