@@ -76,12 +76,15 @@ LAYER = (
     Column("variant", "network variant (ann, ssa, ttsa, dqn-4frame, ...)"),
     Column("layer", "the module's dotted name; (root) is the model's own forward", in_markdown=True),
     Column("kind", "the module's class name", in_markdown=True),
-    Column("spike_kind", "binary or ternary for a spiking neuron layer, else empty"),
+    Column("spike_kind", "binary, ternary or count (0..n spikes per step) for a spiking neuron layer, "
+           "else empty"),
     Column("neurons", "neuron outputs per time step, layer size x batch (spiking layers)"),
     Column("density", "fraction of the layer's neuron outputs that are non-zero, 0..1", gated=True,
            in_markdown=True),
     Column("pos_rate", "fraction of neuron outputs that are +1 spikes, 0..1"),
     Column("neg_rate", "fraction of neuron outputs that are -1 spikes (ternary), 0..1"),
+    Column("events_per_neuron_step", "spike events per neuron output: the density, or for count neurons "
+           "the mean spike count per neuron and step"),
     Column("input_density", "fraction of the layer's inputs that are non-zero, 0..1", in_markdown=True),
     *COUNTS,
     *_ENERGY_PARTS,
@@ -97,6 +100,7 @@ TIMESTEP = (
     Column("density", "fraction of the layer's outputs at step t that are non-zero, 0..1"),
     Column("pos_rate", "fraction that are +1 spikes at step t, 0..1"),
     Column("neg_rate", "fraction that are -1 spikes at step t, 0..1"),
+    Column("events_per_neuron_step", "spike events per output at step t (count neurons: mean count)"),
 )
 
 # -- summary.csv / summary.json: one row per model ------------------------------------------------

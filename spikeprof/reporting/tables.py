@@ -38,6 +38,7 @@ def layer_rows(runs: Sequence[RolloutProfile], table: energy.EnergyTable) -> lis
                 "density": _nan_to_none(layer.density),
                 "pos_rate": _nan_to_none(layer.pos_rate),
                 "neg_rate": _nan_to_none(layer.neg_rate),
+                "events_per_neuron_step": _nan_to_none(layer.events_per_neuron_step),
                 "input_density": _nan_to_none(layer.input_density),
             }
             for column in COUNT_COLUMNS:
@@ -62,6 +63,7 @@ def timestep_rows(runs: Sequence[RolloutProfile]) -> list[dict[str, Any]]:
             "density": step.density,
             "pos_rate": step.pos_rate,
             "neg_rate": step.neg_rate,
+            "events_per_neuron_step": step.events_per_neuron_step,
         }
         for run in runs
         for layer in run.result.neuron_layers
