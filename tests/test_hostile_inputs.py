@@ -170,3 +170,32 @@ def test_atomic_write_keeps_the_mode_of_the_file_it_replaces(tmp_path, umask):
         path.chmod(mode)
         atomic_write_text(path, "new")
         assert stat.S_IMODE(path.stat().st_mode) == mode and path.read_text() == "new"
+
+
+def _baseline_doc():
+    return {"format": "spikeprof-baseline", "format_version": 3, "subject": "models", "seed": None,
+            "episodes": None, "env": None,
+            "energy_table": {"name": "fp32", "e_mac": 4.6, "e_ac": 0.9, "e_add": 0.9, "e_mult": 3.7},
+            "energy_models": [], "models": {"m": {"variant": "snn", "global": {"density_mean": 0.1},
+                                                  "layers": {"1": {"density": 0.1}}, "unclassified": []}}}
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.update(format_version=-7), "format_version -7 is not a format"),
+    (lambda d: d["models"]["m"].update(unclassified=["aten.foo", 3]), "not a list of op names"),
+    (lambda d: d["models"]["m"].update({"global": {}, "layers": {}}), "gates nothing"),
+    (lambda d: d["models"]["m"]["global"].update(density_mean=float("inf")), "not a finite number"),
+    (lambda d: d.update(subject="agents"), "subject is 'agents'"),
+])
+def test_a_baseline_that_cannot_gate_is_refused_naming_the_field(tmp_path, change, message):
+    from spikeprof.reporting.baseline import read_baseline
+
+    document = _baseline_doc()
+    change(document)
+    path = tmp_path / "b.json"
+    path.write_text(json.dumps(document))
+    with pytest.raises(SpikeprofError, match=message):
+        read_baseline(path)
+    document = _baseline_doc()
+    path.write_text(json.dumps(document))
+    assert read_baseline(path).subject == "models"

@@ -332,7 +332,7 @@ class ProfileResult:
         for column in ("density", "input_density"):
             shown[column] = [("" if math.isnan(v) else f"{100 * v:.2f} %") for v in shown[column]]
         for column in ("dense_macs", "macs", "acs", "other_adds", "other_mults"):
-            shown[column] = [f"{v:,.6g}" for v in shown[column]]
+            shown[column] = [f"{v:,.0f}" if float(v).is_integer() else f"{v:,.2f}" for v in shown[column]]
         per = self.default_per if per is None else per
         head = f"{self.model}: counts per {per}; density = non-zero outputs / outputs"
         return head + "\n" + shown.to_string(index=False)

@@ -45,9 +45,13 @@ _op_bytes = tuple.__new__  # an ``OpBytes`` without the NamedTuple's Python-leve
 
 
 def is_spike_tensor(x: torch.Tensor) -> bool:
-    """True iff the non-zero values of ``x`` share one magnitude (host bool; outside the hot path)."""
+    """True iff the non-zero values of ``x`` share one magnitude (host bool; outside the hot path).
+    One read of a float32 CPU tensor in C (``nonzero``), several PyTorch passes otherwise."""
     if x.dtype == torch.bool or x.numel() == 0:
         return True
+    counted = nonzero.count(x, None)
+    if counted is not None:
+        return counted[0].item() == 0
     a = x.abs()
     return bool(((a == 0) | (a == a.max())).all())
 

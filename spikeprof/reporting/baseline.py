@@ -147,6 +147,8 @@ def read_baseline(path: Path) -> Baseline:
     version = data.get("format_version")
     if not isinstance(version, int) or isinstance(version, bool):
         raise bad("format_version is missing")
+    if version < 1:
+        raise bad(f"format_version {version} is not a format (1..{FORMAT_VERSION})")
     if version > FORMAT_VERSION:
         raise SpikeprofError(
             f"baseline {path} has format {version}, newer than this spikeprof reads ({FORMAT_VERSION})"
@@ -195,6 +197,8 @@ def read_baseline(path: Path) -> Baseline:
             or not isinstance(model.get("unclassified"), list)
         ):
             raise bad(f"model {name!r} lacks global, layers or unclassified")
+        if not all(isinstance(op, str) for op in model["unclassified"]):
+            raise bad(f"model {name!r}: unclassified is not a list of op names")
         values = list(model["global"].values())
         for layer, metrics in model["layers"].items():
             if not isinstance(metrics, dict):
@@ -202,6 +206,8 @@ def read_baseline(path: Path) -> Baseline:
             values.extend(metrics.values())
         if not all(_number(v) for v in values):
             raise bad(f"model {name!r} has a value that is not a finite number")
+        if not values:
+            raise bad(f"model {name!r} gates nothing (no global or per-layer value)")
     return Baseline(path, seed, episodes, env, table, models, energy_models, subject, sources)
 
 

@@ -293,3 +293,14 @@ def test_to_frame_to_csv_table_and_repr(tmp_path):
     with pytest.raises(SpikeprofError, match='per="sample" needs the number of samples'):
         bare.to_frame(per="sample")
     assert math.isclose(bare.divisor(), 1)
+
+
+def test_an_estimate_prints_readably_in_uj():
+    from spikeprof.profiler.energy.estimators import estimate
+
+    torch.manual_seed(0)
+    result = profile_model(Stepped(), torch.rand(T, B, N))
+    text = str(estimate("memory", result, num_steps=T, dataflow="event"))
+    assert text.startswith("memory, event dataflow: ") and " uJ (" in text and "Range(" not in text
+    total = estimate("compute", result, num_steps=T).total
+    assert str(total).startswith(f"{total.central:.4g}") and "Range(" not in str(total)

@@ -56,6 +56,15 @@ class Estimate:
     counts: Mapping[str, float] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
 
+    def __str__(self) -> str:
+        """The total and each component in uJ, central [low, high]: what ``print(estimate)`` shows."""
+        def uj(r: Range) -> str:
+            return str(r * 1e-6)
+
+        flow = f", {self.dataflow} dataflow" if self.dataflow else ""
+        parts = "; ".join(f"{name} {uj(value)}" for name, value in self.components.items())
+        return f"{self.estimator}{flow}: {uj(self.total)} uJ ({parts})"
+
     @property
     def total(self) -> Range:
         """All components together, pJ."""

@@ -50,6 +50,12 @@ class Range:
         """A point: ``low = central = high = value`` (a single published figure, no spread)."""
         return cls(value, value, value)
 
+    def __str__(self) -> str:
+        """``central [low, high]`` with 4 significant digits (a point: just the value)."""
+        if self.is_exact:
+            return f"{self.central:.4g}"
+        return f"{self.central:.4g} [{self.low:.4g}, {self.high:.4g}]"
+
     @property
     def is_exact(self) -> bool:
         """True when the range is a single point."""
