@@ -24,6 +24,13 @@ from pathlib import Path
 # -ffp-contract=off: no fused multiply-adds the source does not write (bit-for-bit kernels).
 FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-shared", "-fPIC")
 
+def source(package: str, name: str) -> str:
+    """The C source ``name`` shipped beside ``package``'s modules (a ``.c`` file: package data)."""
+    from importlib.resources import files
+
+    return files(package).joinpath(name).read_text(encoding="utf-8")
+
+
 Declare = Callable[[ctypes.CDLL], None]
 """Sets the ``argtypes`` / ``restype`` of a library's functions."""
 

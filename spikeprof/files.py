@@ -147,3 +147,102 @@ def read_json(path: str | os.PathLike, what: str) -> Any:
     except ValueError as exc:  # e.g. an integer of more digits than Python converts
         detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise SpikeprofError(f"{what} {path} is not usable JSON: {detail}") from None
+
+
+# -- a folder written as a unit --------------------------------------------------------------------
+
+_STAGE = ".spikeprof-"  # prefix of the sibling folders a unit write stages in: .NAME.spikeprof-PID-new
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _remove_stale_stages(path: Path) -> None:
+    """Remove staging siblings of ``path`` left by writers that are gone (killed mid-write)."""
+    import shutil
+
+    prefix = f".{path.name}{_STAGE}"
+    for sibling in path.parent.glob(f"{prefix}*"):
+        pid = sibling.name[len(prefix):].split("-", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            shutil.rmtree(sibling, ignore_errors=True)
+
+
+def check_unit_folder(path: Path, owned: Iterable[str]) -> None:
+    """Refuse, before any work, an output folder ``write_folder`` could not replace: its parent not
+    writable, or it holds sub-folders that are not ``owned`` (a unit write would have to move them)."""
+    from spikeprof.errors import SpikeprofError
+
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    try:  # a real probe: os.access says yes to root on read-only file systems such as /proc
+        os.rmdir(tempfile.mkdtemp(dir=parent, prefix=f".{path.name}{_STAGE}{os.getpid()}-probe"))
+    except OSError as exc:
+        raise SpikeprofError(f"cannot write into {parent.resolve()} (the report folder's parent): "
+                             f"{exc.strerror or exc}") from None
+    if path.exists():
+        if not path.is_dir():
+            raise SpikeprofError(f"--out is a file, not a folder: {path}")
+        if not os.access(path, os.R_OK | os.X_OK):
+            raise SpikeprofError(f"cannot read {path}")
+        owned = set(owned)
+        folders = sorted(p.name for p in path.iterdir() if p.is_dir() and p.name not in owned)
+        if folders:
+            shown = ", ".join(folders[:5]) + (" ..." if len(folders) > 5 else "")
+            raise SpikeprofError(f"--out {path} holds folders that are not a report's ({shown}): give an "
+                                 "empty or a report folder")
+
+
+def write_folder(
+    path: str | os.PathLike, owned: Iterable[str], write: Callable[[Path], list[Path]]
+) -> list[Path]:
+    """Write a folder of files as a unit: ``write(stage)`` fills a fresh sibling folder, which then
+    replaces ``path`` (two renames), so a reader sees the old folder or the new one, never a mix, and
+    a killed write leaves the old folder (or none) and a staging folder the next write removes.
+
+    Files already in ``path`` whose names are not ``owned`` (the writer's own file names) are carried
+    into the new folder (hard links, else copies), so a user's notes beside a report survive; owned
+    names the new write does not produce are dropped, as are half-written temporaries. The new folder
+    gets the old one's permission bits, or ``0o777 & ~umask``. Returns ``write``'s paths, under ``path``.
+    """
+    import shutil
+
+    path = Path(path)
+    owned = set(owned)
+    check_unit_folder(path, owned)
+    _remove_stale_stages(path)
+    tag = f".{path.name}{_STAGE}{os.getpid()}-{os.urandom(3).hex()}"
+    stage, old = path.parent / f"{tag}-new", path.parent / f"{tag}-old"
+    stage.mkdir()
+    try:
+        try:
+            mode = stat.S_IMODE(os.stat(path).st_mode)
+        except OSError:
+            mode = 0o777 & ~_umask()
+        os.chmod(stage, mode)
+        if path.is_dir():
+            for entry in path.iterdir():
+                if entry.name in owned or not entry.is_file() or entry.name.endswith(".tmp"):
+                    continue
+                try:
+                    os.link(entry, stage / entry.name)
+                except OSError:
+                    shutil.copy2(entry, stage / entry.name)
+        written = write(stage)
+        if path.exists():
+            os.replace(path, old)
+        os.replace(stage, path)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        if old.exists() and not path.exists():
+            os.replace(old, path)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+    return [path / Path(p).name for p in written]

@@ -16,6 +16,11 @@ from typer.core import TyperGroup
 
 from spikeprof.cli import curves, energy, obs, profile, sweep, train
 from spikeprof.cli._common import EXIT_BAD_INPUT
+from spikeprof.cli.options import plain_param, tidy_help
+
+#: Help texts of options defined where this pass does not reach (``cli/profile.py``), replacing theirs
+#: (move each into its module when that is next edited, and drop it here).
+HELP_AMENDMENTS: dict = {}  # (command, option): help text replacing the option's own, if ever needed
 
 
 def usage_line(exc: typer.TyperException) -> str:
@@ -32,7 +37,16 @@ def usage_line(exc: typer.TyperException) -> str:
 
 class CompactGroup(TyperGroup):
     """The root group: Typer's handling, but a usage error is one line on stderr (exit 2), not the
-    usage text and a boxed panel. Applies to the console script and to ``CliRunner`` alike."""
+    usage text and a boxed panel. Applies to the console script and to ``CliRunner`` alike. Every
+    command's help in one style (``options.tidy_help``: no type placeholders, defaults as ``(default:
+    X)`` in the text)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        tidy_help(self, HELP_AMENDMENTS)
+
+    def get_help_option(self, ctx: Any) -> Any:
+        return plain_param(super().get_help_option(ctx))
 
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
         if not standalone_mode:
@@ -59,7 +73,6 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-
 
 
 @app.callback()

@@ -33,10 +33,17 @@ def user_errors() -> Iterator[None]:
 
 
 def check_out_file(path: Path) -> Path:
-    """Refuse an output path whose folder does not exist (one-line error, no traceback)."""
+    """Refuse, before any work, an output file path whose folder does not exist or cannot be written,
+    or that names a folder (one-line error, no traceback)."""
+    import os
+
     parent = path.expanduser().resolve().parent
     if not parent.is_dir():
         raise SpikeprofError(f"output folder does not exist: {parent}")
+    if path.expanduser().is_dir():
+        raise SpikeprofError(f"--out {path} is a folder; give a file name")
+    if not os.access(parent, os.W_OK) or parent.is_relative_to("/proc") or parent.is_relative_to("/sys"):
+        raise SpikeprofError(f"cannot write into {parent}")
     return path
 
 

@@ -5,6 +5,7 @@ Exit codes: 0 success; 2 bad input (an unreadable or invalid ``--profile`` file)
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -31,13 +32,27 @@ def energy_models(
         users = [load_profile(path) for path in profile]
         sections = list(catalog(users))
         sections.append(_selection())
+    width = _terminal_width()
+    if width is None:  # a log or a file, no terminal anywhere: plain aligned text, a note per line
+        typer.echo(_plain(sections))
+        return
     from rich.console import Console
 
-    console = Console()
-    if console.is_terminal:
-        _print_rich(console, sections)
-    else:  # a pipe or a log: plain aligned text, no wrapping at 80 columns
-        typer.echo(_plain(sections))
+    _print_rich(Console(width=width, highlight=False), sections)
+
+
+def _terminal_width() -> int | None:
+    """The width to wrap to: ``COLUMNS``, else the terminal's that stdout, stderr or stdin is on (so
+    ``spikeprof energy-models | less`` wraps too); None: no terminal at all."""
+    columns = os.environ.get("COLUMNS", "")
+    if columns.isdigit() and int(columns) > 0:
+        return int(columns)
+    for fd in (1, 2, 0):
+        try:
+            return os.get_terminal_size(fd).columns
+        except OSError:
+            continue
+    return None
 
 
 def _selection() -> Section:
@@ -73,21 +88,24 @@ def _plain(sections: list[Section]) -> str:
 
 
 def _print_rich(console: Console, sections: list[Section]) -> None:
-    """The sections as rich tables, notes below each."""
+    """The sections as rich tables, each note below its table, all wrapped to the console's width (the
+    terminal's; a pipe or a log: ``COLUMNS``, else 80): a long note wraps under its own indent."""
+    from rich.padding import Padding
     from rich.table import Table
+    from rich.text import Text
 
     for section in sections:
         if section.columns:
-            table = Table(title=section.title, title_justify="left")
+            table = Table(title=section.title, title_justify="left", title_style="bold")
             for i, column in enumerate(section.columns):
-                table.add_column(column, justify="left" if i == 0 else "right")
+                table.add_column(column, justify="left" if i == 0 else "right", overflow="fold")
             for row in section.rows:
                 table.add_row(*row)
             console.print(table)
         else:
-            console.print(f"[bold]{section.title}[/bold]")
+            console.print(Text(section.title, style="bold"))
         for note in section.notes:
-            console.print(f"  {note}", highlight=False, markup=False)
+            console.print(Padding(Text(note), (0, 0, 0, 2), expand=False))
         console.print()
 
 

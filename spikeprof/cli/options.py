@@ -11,11 +11,13 @@ from __future__ import annotations
 import dataclasses
 import functools
 import inspect
+import re
 import typing
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import typer
+from typer.core import TyperArgument, TyperCommand, TyperOption
 
 
 def option_name(field_name: str) -> str:
@@ -91,3 +93,82 @@ def dataclass_options(config_cls: type, presets: Mapping[str, Any],
         return wrapper
 
     return decorate
+
+
+# -- one help style for every command ---------------------------------------------------------------
+
+#: ``... Default: X.`` at the end of a help text (the sentence style): rewritten as ``(default: X)``.
+_SENTENCE_DEFAULT = re.compile(r"\s*Default: (?P<what>[^.]+(?:\.\d[^.]*)*)\.?$")
+
+
+class PlainOption(TyperOption):
+    """An option whose help shows no type placeholder (``<int>``, ``<list[str]>``, ``<bool>``): the help
+    text says what the option takes."""
+
+    def display_type_rich(self, ctx: Any) -> str:
+        return ""
+
+
+class PlainArgument(TyperArgument):
+    """An argument whose help shows no type placeholder (see :class:`PlainOption`)."""
+
+    def display_type_rich(self, ctx: Any) -> str:
+        return ""
+
+
+class PlainCommand(TyperCommand):
+    """A command whose ``--help`` option shows no ``<bool>`` either (Typer makes it on first use)."""
+
+    def get_help_option(self, ctx: Any) -> Any:
+        return plain_param(super().get_help_option(ctx))
+
+
+def plain_param(param: Any) -> Any:
+    """``param`` (a Typer option or argument, or None) without its help's type placeholder."""
+    if type(param) is TyperOption:
+        param.__class__ = PlainOption
+    elif type(param) is TyperArgument:
+        param.__class__ = PlainArgument
+    return param
+
+
+def _shown_default(param: Any) -> str | None:
+    """The default to state in the help text; None: nothing worth stating (no value, off, empty)."""
+    value = param.default
+    if value is None or callable(value) or getattr(param, "is_flag", False) and not value:
+        return None
+    if isinstance(value, (list, tuple)):
+        return ", ".join(str(v) for v in value) or None
+    if isinstance(value, bool):
+        return param.opts[0] if value else (param.secondary_opts or [None])[0]
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def one_line_paragraphs(text: str) -> str:
+    """``text`` with each paragraph's line breaks made spaces (Typer's rich mode keeps single breaks)."""
+    return "\n\n".join(" ".join(p.split()) for p in inspect.cleandoc(text).split("\n\n"))
+
+
+def tidy_help(command: Any, amendments: Mapping[tuple[str, str], str] | None = None) -> None:
+    """Give ``command`` (and, for a group, every command in it) one help style: no type placeholders,
+    each paragraph one line (rich wraps it to the terminal), and every default stated once, in the
+    text, as ``(default: X)`` (Typer's ``[default: X]`` column turned off; ``Default: X.`` sentences
+    rewritten). ``amendments``: {(command name, option name): help} replacing an option's help."""
+    amendments = amendments or {}
+    for sub in getattr(command, "commands", {}).values():
+        tidy_help(sub, amendments)
+    if type(command) is TyperCommand:
+        command.__class__ = PlainCommand
+    if command.help:
+        command.help = one_line_paragraphs(command.help)
+    for param in command.params:
+        plain_param(param)
+        if not isinstance(param, (TyperOption, TyperArgument)):
+            continue
+        name = param.opts[0] if param.opts else param.name
+        text = amendments.get((command.name, name), param.help or "")
+        text = _SENTENCE_DEFAULT.sub(lambda m: f" (default: {m['what']})", text)
+        shown = _shown_default(param) if param.show_default is True else None
+        if shown is not None and "default" not in text.lower():
+            text = f"{text} (default: {shown})".strip()
+        param.help, param.show_default = text, False

@@ -12,7 +12,18 @@ from pathlib import Path
 import typer
 
 from spikeprof.cli._common import check_out_folder, fail, user_errors
+from spikeprof.cli.user_model import (
+    INPUTS_HELP,
+    LAYOUT_HELP,
+    MODEL_HELP,
+    check_user_models,
+    check_user_options,
+    profile_user_models,
+    refuse_nonfinite,
+    warn_nonfinite,
+)
 from spikeprof.errors import SpikeprofError
+from spikeprof.files import check_unit_folder
 
 EXIT_MOVED = 1
 
@@ -95,52 +106,12 @@ def _profile_all(loaded, episodes: int, seed: int, device: str, progress: bool, 
     return runs
 
 
-_MODEL_HELP = (
-    "Your own model instead of checkpoints: FILE.py:FACTORY, where FACTORY() returns an nn.Module "
-    "(repeatable; the file may define run(model, inputs) to drive it). Needs --inputs."
-)
-_INPUTS_HELP = (
-    "With --model: a tensor (or a list of tensors, one per batch) saved with torch.save, laid out as "
-    "--time-layout says."
-)
-_LAYOUT_HELP = (
-    "With --model: time-major [T, B, ...], batch-major [B, T, ...] or static [B, ...] (the same input "
-    "every step; the model loops over time itself unless --time-steps is given)."
-)
-
-
-def _user_runs(models: list[str], inputs: Path | None, time_layout: str, time_steps: int | None):
-    """``ModelRun`` of every --model on --inputs (bad input: one line, exit 2)."""
-    from spikeprof.reporting.user_models import profile_user_model
-
-    if inputs is None:
-        raise SpikeprofError("--model needs --inputs (a tensor saved with torch.save)")
-    if time_steps is not None and time_steps < 1:
-        raise SpikeprofError(f"--time-steps must be >= 1, got {time_steps}")
-    runs = [profile_user_model(spec, inputs, time_layout=time_layout, time_steps=time_steps)
-            for spec in models]
-    names = [run.name for run in runs]
-    repeated = sorted({n for n in names if names.count(n) > 1})
-    if repeated:
-        raise SpikeprofError(f"--model files must have distinct names; repeated: {', '.join(repeated)}")
-    return runs
-
-
-def _check_user_options(checkpoints, models, inputs) -> None:
-    if models and checkpoints:
-        raise SpikeprofError("give checkpoints or --model, not both")
-    if not models and not checkpoints:
-        raise SpikeprofError("give checkpoints (.pt) to profile, or --model FILE.py:FACTORY --inputs X.pt")
-    if inputs is not None and not models:
-        raise SpikeprofError("--inputs only goes with --model")
-
-
 def profile(
     checkpoints: list[Path] = typer.Argument(None, help="Checkpoints (.pt) to profile and compare.",
                                              show_default=False),
-    model: list[str] = typer.Option([], "--model", help=_MODEL_HELP, show_default=False),
-    inputs: Path | None = typer.Option(None, "--inputs", help=_INPUTS_HELP, show_default=False),
-    time_layout: str = typer.Option("time-major", "--time-layout", help=_LAYOUT_HELP),
+    model: list[str] = typer.Option([], "--model", help=MODEL_HELP, show_default=False),
+    inputs: Path | None = typer.Option(None, "--inputs", help=INPUTS_HELP, show_default=False),
+    time_layout: str = typer.Option("time-major", "--time-layout", help=LAYOUT_HELP),
     time_steps: int | None = typer.Option(None, "--time-steps", help="With --model: T (checked against "
                                           "the inputs; required for static inputs stepped one by one).",
                                           show_default=False),
@@ -150,13 +121,16 @@ def profile(
     out: Path | None = typer.Option(
         None,
         "--out",
-        help="Report folder (created if its parent exists) (default: reports/<first checkpoint's name>)",
+        help="Report folder, written as a unit (created if its parent exists; default: runs/<first "
+             "checkpoint's name>)",
     ),
     energy_table: str | None = typer.Option(None, "--energy-table", help=_TABLE_HELP),
     e_mac: float | None = typer.Option(None, "--e-mac", help="User table: pJ per MAC (with --e-ac)."),
     e_ac: float | None = typer.Option(None, "--e-ac", help="User table: pJ per accumulate (with --e-mac)."),
     energy_model: list[str] = typer.Option([], "--energy-model", help=_ENERGY_HELP),
-    formats: list[str] = typer.Option([], "--format", help="Extra outputs: json | md (repeatable)."),
+    formats: list[str] = typer.Option(
+        [], "--format", help="Extra outputs (repeatable): json adds layers.json and timesteps.json (the "
+                             "CSVs' rows as JSON); md: report.md, which every report has anyway."),
     device: str = typer.Option("cpu", help="cpu | cuda"),
     overlap: bool | None = typer.Option(
         None, "--overlap/--no-overlap", help=_OVERLAP_HELP, show_default=False
@@ -171,14 +145,14 @@ def profile(
     timesteps.csv, summary.csv/json, energy.csv, breakeven.csv, report.md and PNGs."""
     checkpoints = checkpoints or []
     with user_errors():
-        _check_user_options(checkpoints, model, inputs)
+        check_user_options(checkpoints, model, inputs)
         if model:
-            return _profile_user_models(model, inputs, time_layout, time_steps, out, energy_table, e_mac,
+            return profile_user_models(model, inputs, time_layout, time_steps, out, energy_table, e_mac,
                                         e_ac, energy_model, formats)
         from spikeprof.errors import check_choice, check_positive, check_seed
         from spikeprof.profiler.energy import resolve_table
         from spikeprof.reporting.energy_models import parse_specs
-        from spikeprof.reporting.report import FORMATS, write_report
+        from spikeprof.reporting.report import FORMATS, REPORT_FILES, write_report
 
         check_positive("episodes", episodes)
         check_seed(seed, "--seed")
@@ -191,20 +165,21 @@ def profile(
         models = parse_specs(energy_model)
         if out is None:
             extra = f"-and-{len(checkpoints) - 1}-more" if len(checkpoints) > 1 else ""
-            out = Path("reports") / f"{checkpoints[0].stem}{extra}"
+            out = Path("runs") / f"{checkpoints[0].stem}{extra}"
             out.parent.mkdir(exist_ok=True)
         out = check_out_folder(out)
+        check_unit_folder(out, REPORT_FILES)
         loaded = _load_models(checkpoints, env, device)
         runs = _profile_all(loaded, episodes, seed, device, progress=True, overlap=overlap)
-        out.mkdir(exist_ok=True)
         run_info = {
             "seed": seed,
             "episodes": episodes,
             "env": env,
             "checkpoints": [str(p) for p in checkpoints],
         }
+        warn_nonfinite(runs)
         written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=models)
-        _print_summary(out / "summary.json")
+        print_summary(out / "summary.json")
         if training_step:
             from spikeprof.cli.training_step import profile_training_steps
 
@@ -212,34 +187,7 @@ def profile(
         typer.echo(f"wrote {len(written)} files to {out}")
 
 
-def _profile_user_models(models, inputs, time_layout, time_steps, out, energy_table, e_mac, e_ac,
-                         energy_model, formats) -> None:
-    from spikeprof.errors import check_choice
-    from spikeprof.profiler.energy import resolve_table
-    from spikeprof.reporting.energy_models import parse_specs
-    from spikeprof.reporting.report import FORMATS, write_report
-    from spikeprof.reporting.user_models import parse_factory
-
-    for fmt in formats:
-        check_choice("format", fmt, FORMATS)
-    table = resolve_table(energy_table, e_mac, e_ac)
-    specs = parse_specs(energy_model)
-    for spec in models:
-        parse_factory(spec)
-    if out is None:
-        raise SpikeprofError("--model needs --out DIR (the report folder)")
-    out = check_out_folder(out)
-    runs = _user_runs(models, inputs, time_layout, time_steps)
-    out.mkdir(exist_ok=True)
-    run_info = {"models": list(models), "inputs": str(inputs), "time_layout": time_layout,
-                "time_steps": time_steps}
-    written = write_report(out, runs, table, formats=tuple(dict.fromkeys(("csv", "md", *formats))),
-                           run_info=run_info, energy_models=specs)
-    _print_summary(out / "summary.json")
-    typer.echo(f"wrote {len(written)} files to {out}")
-
-
-def _print_summary(summary_json: Path) -> None:
+def print_summary(summary_json: Path) -> None:
     """One row per model: behaviour, sparsity, and per selected estimator the energy per decision and the
     ratio to the reference ANN with their ranges, as written to summary.json."""
     import json
@@ -287,29 +235,38 @@ def _print_summary(summary_json: Path) -> None:
     console.print(table)
 
 
+_GATE, _MODEL, _WRITE = "The gate", "Your own model (instead of checkpoints)", "Writing a baseline"
+
+
 def check(
     checkpoints: list[Path] = typer.Argument(None, help="Checkpoints (.pt) to check.", show_default=False),
-    baseline: Path = typer.Option(..., "--baseline", help="Baseline JSON (see --write-baseline)."),
-    rtol: float = typer.Option(0.05, help="Relative tolerance for every watched density and energy."),
+    baseline: Path = typer.Option(..., "--baseline", help="Baseline JSON (see --write-baseline).",
+                                  rich_help_panel=_GATE),
+    rtol: float = typer.Option(0.05, help="Relative tolerance for every watched density and energy.",
+                               rich_help_panel=_GATE),
     layer_rtol: float | None = typer.Option(None, "--layer-rtol", help="Relative tolerance of the "
-                                            "per-layer values (default: --rtol).", show_default=False),
-    model: list[str] = typer.Option([], "--model", help=_MODEL_HELP, show_default=False),
-    inputs: Path | None = typer.Option(None, "--inputs", help=_INPUTS_HELP, show_default=False),
-    time_layout: str = typer.Option("time-major", "--time-layout", help=_LAYOUT_HELP),
-    time_steps: int | None = typer.Option(None, "--time-steps", help="With --model: T.", show_default=False),
-    write_baseline: bool = typer.Option(False, "--write-baseline", help="Create or refresh the baseline."),
-    episodes: int | None = typer.Option(None, help="With --write-baseline: episodes (default: 20)"),
-    seed: int | None = typer.Option(None, help="With --write-baseline: seed (default: 0)"),
-    env: str | None = typer.Option(
-        None, help="With --write-baseline: scenario (default: each checkpoint's)"
-    ),
-    energy_table: str | None = typer.Option(
-        None, "--energy-table", help="With --write-baseline: " + _TABLE_HELP
-    ),
-    energy_model: list[str] = typer.Option(
-        [], "--energy-model", help="With --write-baseline: the estimators it records. " + _ENERGY_HELP
-    ),
-    device: str = typer.Option("cpu", help="cpu | cuda"),
+                                            "per-layer values (default: --rtol).", show_default=False,
+                                            rich_help_panel=_GATE),
+    device: str = typer.Option("cpu", help="cpu | cuda", rich_help_panel=_GATE),
+    model: list[str] = typer.Option([], "--model", help=MODEL_HELP, show_default=False,
+                                    rich_help_panel=_MODEL),
+    inputs: Path | None = typer.Option(None, "--inputs", help=INPUTS_HELP, show_default=False,
+                                       rich_help_panel=_MODEL),
+    time_layout: str = typer.Option("time-major", "--time-layout", help=LAYOUT_HELP, rich_help_panel=_MODEL),
+    time_steps: int | None = typer.Option(None, "--time-steps", help="With --model: T.", show_default=False,
+                                          rich_help_panel=_MODEL),
+    write_baseline: bool = typer.Option(False, "--write-baseline", help="Create or refresh the baseline "
+                                        "instead of checking.", rich_help_panel=_WRITE),
+    episodes: int | None = typer.Option(None, help="Greedy episodes per checkpoint (default: 20)",
+                                        show_default=False, rich_help_panel=_WRITE),
+    seed: int | None = typer.Option(None, help="Seed of the first episode (default: 0)", show_default=False,
+                                    rich_help_panel=_WRITE),
+    env: str | None = typer.Option(None, help="Scenario (default: each checkpoint's)", show_default=False,
+                                   rich_help_panel=_WRITE),
+    energy_table: str | None = typer.Option(None, "--energy-table", help=_TABLE_HELP, show_default=False,
+                                            rich_help_panel=_WRITE),
+    energy_model: list[str] = typer.Option([], "--energy-model", help="The estimators it records. " +
+                                           _ENERGY_HELP, show_default=False, rich_help_panel=_WRITE),
 ) -> None:
     """CI gate: re-profile with the baseline's seed and episodes; exit 1 if a density or energy moved."""
     import math
@@ -324,10 +281,10 @@ def check(
             if value is not None and not (math.isfinite(value) and value >= 0):
                 raise SpikeprofError(f"{flag} must be a finite number >= 0, got {value}")
         checkpoints = checkpoints or []
-        _check_user_options(checkpoints, model, inputs)
+        check_user_options(checkpoints, model, inputs)
         _check_device(device)
         if model:
-            return _check_user_models(model, inputs, time_layout, time_steps, baseline, rtol, layer_rtol,
+            return check_user_models(model, inputs, time_layout, time_steps, baseline, rtol, layer_rtol,
                                       write_baseline, energy_table, energy_model, episodes, seed, env)
         if write_baseline:
             episodes = 20 if episodes is None else episodes
@@ -341,6 +298,7 @@ def check(
             table = resolve_table(energy_table)
             models = parse_specs(energy_model)
             runs = _run_gate_profiles(checkpoints, env, episodes, seed, device)
+            refuse_nonfinite(runs, writing=True)
             gate.write_baseline(baseline, runs, table, seed=seed, episodes=episodes, env=env,
                                 energy_models=models)
             specs = ", ".join(model.spec for model in models)
@@ -368,6 +326,7 @@ def check(
             raise SpikeprofError(
                 f"baseline {baseline} gates users' models: check it with --model and --inputs"
             )
+        refuse_nonfinite(runs, writing=False)
         changes = gate.compare(base, runs, rtol, layer_rtol)
         if changes:
             typer.echo(gate.format_changes(changes, rtol, layer_rtol))
@@ -377,50 +336,6 @@ def check(
         energies = (f", energy models {specs}" if specs else " (this baseline records no energy "
                     "estimators: refresh it with --write-baseline to gate them)")
         typer.echo(f"OK: {len(runs)} models, {watched} layers within rtol {rtol:g} of {baseline}{energies}")
-
-
-def _check_user_models(models, inputs, time_layout, time_steps, baseline, rtol, layer_rtol, write_baseline,
-                       energy_table, energy_model, episodes, seed, env) -> None:
-    from spikeprof.profiler.energy import resolve_table
-    from spikeprof.reporting import baseline as gate
-    from spikeprof.reporting.energy_models import parse_specs
-    from spikeprof.reporting.user_models import parse_factory
-
-    wrong = [flag for flag, value in (("--episodes", episodes), ("--seed", seed), ("--env", env))
-             if value is not None]
-    if wrong:
-        raise SpikeprofError(f"{', '.join(wrong)} do not apply to --model (it profiles its --inputs)")
-    for spec in models:
-        parse_factory(spec)
-    if write_baseline:
-        if not baseline.expanduser().resolve().parent.is_dir():
-            raise SpikeprofError(f"output folder does not exist: {baseline.expanduser().resolve().parent}")
-        table = resolve_table(energy_table)
-        specs = parse_specs(energy_model)
-        runs = _user_runs(models, inputs, time_layout, time_steps)
-        nan = [f"{run.name}:{lay.name}" for run in runs for lay in run.result.neuron_layers
-               if lay.neuron_outputs and lay.density != lay.density]
-        if nan:
-            raise SpikeprofError(f"refusing to write a baseline: NaN densities in {', '.join(nan)}")
-        gate.write_baseline(baseline, runs, table, seed=None, episodes=None, env=None, energy_models=specs,
-                            subject="models")
-        typer.echo(f"wrote baseline {baseline}: {len(runs)} models, per sample, energy models "
-                   f"{', '.join(m.spec for m in specs)}")
-        return
-    if energy_table is not None or energy_model:
-        raise SpikeprofError("--energy-table and --energy-model only go with --write-baseline; "
-                             "check uses the baseline's")
-    base = gate.read_baseline(baseline)
-    if base.subject != "models":
-        raise SpikeprofError(f"baseline {baseline} gates checkpoints' rollouts, not --model: "
-                             "write one with --model ... --write-baseline")
-    runs = _user_runs(models, inputs, time_layout, time_steps)
-    changes = gate.compare(base, runs, rtol, layer_rtol)
-    if changes:
-        typer.echo(gate.format_changes(changes, rtol, layer_rtol))
-        raise typer.Exit(EXIT_MOVED)
-    watched = sum(len(base.models[run.name]["layers"]) for run in runs)
-    typer.echo(f"OK: {len(runs)} models, {watched} layers within rtol {rtol:g} of {baseline}")
 
 
 def _run_gate_profiles(checkpoints, env, episodes, seed, device):

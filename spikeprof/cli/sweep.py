@@ -84,8 +84,8 @@ def aggregate(
     compare: str | None = typer.Option(None, "--compare", help=_COMPARE_HELP),
     allow_missing: bool = typer.Option(
         False, "--allow-missing",
-        help="Leave out trials whose files cannot be read (named on stderr) and aggregate the rest; "
-             "default: such a trial is an error (exit 2) and nothing is written."),
+        help="Leave out trials whose files cannot be read (named on stderr) and aggregate the rest "
+             "(default: a trial that cannot be read is an error, exit 2, and nothing is written)."),
 ) -> None:
     """Recompute sweep.csv, aggregate.csv, aggregate_layers.csv, compare.csv and the plots from the
     trial folders."""

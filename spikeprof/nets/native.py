@@ -1,4 +1,4 @@
-"""Small C kernels (``c_kernels.SOURCE``), compiled on first use and loaded with ctypes
+"""Small C kernels (``c_kernels.c``), compiled on first use and loaded with ctypes
 (``spikeprof.cbuild``): TTSA's attention map, the LIF neurons' multi-step recurrence and the
 Bernoulli rate encoder.
 
@@ -50,7 +50,8 @@ from pathlib import Path
 import torch
 
 from spikeprof import cbuild
-from spikeprof.nets.c_kernels import SOURCE
+
+SOURCE = cbuild.source(__package__, "c_kernels.c")  # the kernels: see c_kernels.c
 
 _POOL: ThreadPoolExecutor | None = None
 _stack_len = torch._C._len_torch_dispatch_stack

@@ -108,6 +108,10 @@ MANUAL_LOOP_WARNING = (
     'time_layout="time-major" (or "batch-major", or a callable); a net with T = 1 is fine as it is '
     '(pass sequence="forward" to silence this)'
 )
+NONFINITE_WARNING = (
+    "the parameters of {layers} hold NaN or infinite values: the model computes NaN, so its spike "
+    "densities and value-dependent counts describe nothing (result.nonfinite_layers names them)"
+)
 NO_NEURON_WARNING = (
     "no spiking neuron was recognised in {model}, but the inputs of {layers} were spike-valued: "
     "declare the neuron classes with profile(model, neurons={{MyNeuron: 'binary'}}) (or 'ternary' / "
@@ -157,6 +161,7 @@ class Profiler:
             frameworks.layout_override(time_layout),
         )
         self.samples: int | None = None  # set by profile_model: the samples its inputs held
+        self.nonfinite_layers: tuple[str, ...] = ()  # layers whose parameters hold NaN / inf
         self._warned_no_neuron = False
         self._mode: CountingMode | None = None
         self._tracker: ScopeTracker | None = None
@@ -170,10 +175,18 @@ class Profiler:
         if self._active:
             raise SpikeprofError("this profiler is already active")
         scope = ScopeStack()
+        classifier = OperandClassifier(self.model.parameters(), counts=self.count_inputs)
+        self.nonfinite_layers = tuple(
+            name for name, module in zip(self._table.names, self._table.modules, strict=True)
+            if any(p.untyped_storage().data_ptr() in classifier.nonfinite
+                   for p in module.parameters(recurse=False))
+        )
+        if self.nonfinite_layers:
+            warnings.warn(NONFINITE_WARNING.format(layers=", ".join(self.nonfinite_layers[:8])), stacklevel=2)
         self._mode = CountingMode(
             scope,
             self._counters,
-            OperandClassifier(self.model.parameters(), counts=self.count_inputs),
+            classifier,
             names=self._table.names,
             op_rules=self._op_rules,
             leaf_rules=self._leaf_rules,
@@ -245,7 +258,7 @@ class Profiler:
             else ()
         )
         result = ProfileResult(type(self.model).__name__, self._log.forwards, layers, unclassified,
-                               samples=self.samples)
+                               samples=self.samples, nonfinite_layers=self.nonfinite_layers)
         if not self._neurons and not self._warned_no_neuron:
             spiking = [lay.name for lay in layers if lay.synapses.event_weights.events
                        or lay.synapses.event_products.events]

@@ -181,7 +181,7 @@ GROUPS: tuple[tuple[str, object], ...] = (
     (
         "size sym_size stride sym_stride numel sym_numel dim is_contiguous sym_is_contiguous "
         "is_strides_like_format is_non_overlapping_and_dense storage_offset sym_storage_offset is_nonzero "
-        "is_same_size equal item layout device",
+        "is_same_size equal item device",
         rules.FREE,
     ),
 )
@@ -209,12 +209,19 @@ _BUILTIN: dict | None = None
 
 
 def builtin_rules() -> dict:
-    """{aten overload packet: rule} for every op of ``GROUPS`` in this torch build, in-place variants too."""
+    """{aten overload packet: rule} for every op of ``GROUPS`` in this torch build, in-place variants too.
+
+    A name listed twice is an error (a second listing would silently override the first); a name
+    this torch build lacks is skipped (a test checks that the pinned build has every one, so a
+    misspelling fails there)."""
     global _BUILTIN
     if _BUILTIN is None:
-        table = {}
+        table, seen = {}, set()
         for names, rule in GROUPS:
             for name in names.split():
+                if name in seen:
+                    raise SpikeprofError(f"optable lists aten.{name} twice")
+                seen.add(name)
                 packet = _packet(name)
                 if packet is not None:
                     table.update(dict.fromkeys(_with_inplace(packet), rule))

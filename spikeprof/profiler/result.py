@@ -216,6 +216,7 @@ class ProfileResult:
     layers: tuple[LayerProfile, ...]
     unclassified: tuple[UnclassifiedOp, ...] = ()
     samples: int | None = None  # samples profiled (``profile_model``); None: unknown
+    nonfinite_layers: tuple[str, ...] = ()  # layers whose parameters hold NaN or inf (counts meaningless)
 
     def layer(self, name: str) -> LayerProfile:
         for layer in self.layers:

@@ -63,7 +63,17 @@ class OperandClassifier:
     def __init__(self, params: Iterable[torch.Tensor], counts: bool = False):
         self.counts = counts
         # One host read per parameter at start-up, never in the hot path.
-        self._param_spike = {p.untyped_storage().data_ptr(): is_spike_tensor(p.detach()) for p in params}
+        self._param_spike = {}
+        self.nonfinite: set[int] = set()  # storages of parameters that hold a NaN or an infinity
+        for p in params:
+            x, ptr = p.detach(), p.untyped_storage().data_ptr()
+            counted = nonzero.count(x, None) if x.numel() else None
+            if counted is not None:  # the C read: finite, and its spike test
+                self._param_spike[ptr] = counted[0].item() == 0
+                continue
+            if x.is_floating_point() and not bool(torch.isfinite(x).all()):
+                self.nonfinite.add(ptr)
+            self._param_spike[ptr] = is_spike_tensor(x)
 
     def param_spike(self, x: torch.Tensor) -> bool | None:
         """True/False for a parameter (or a view of one), None for any other tensor."""

@@ -20,14 +20,13 @@ from typing import Any
 from spikeprof.reporting.energy_breakeven import NetLines
 from spikeprof.reporting.energy_models import EnergyReport
 from spikeprof.reporting.energy_tables import times
-from spikeprof.reporting.figures import Target, new_figure, save_png
+from spikeprof.reporting.figures import Target, new_figure, save_png, text_height, wrap_to
 
 _COLOURS = {"mac": "#3b75af", "ac": "#e08a2c", "other": "#8c8c8c", "compute": "#3b75af",
             "weights": "#c23b3b", "activations": "#6aa84f", "state": "#8e6bbf", "spikes": "#e0c02c",
             "synaptic": "#3b75af", "neuron": "#8e6bbf", "routing": "#e0c02c", "parameters": "#c23b3b"}
 _SPARE = ("#2ca6a4", "#b5651d", "#d45087", "#666666", "#a0c4ff", "#5a3e1b")
 _MIN_DENSITY = 1e-3  # the left end of breakeven.png's density axis (0.1 %)
-_MAX_COLUMNS = 5  # breakeven.png: estimators per row of panels (more wrap onto the next row)
 
 
 def _short(value: float) -> str:
@@ -83,18 +82,12 @@ def plot_energy_per_decision(target: Target, report: EnergyReport) -> None:
         axes[index // cols][index % cols].set_visible(False)
     ref = report.reference
     vs = f"; above each bar: total (µJ) and ratio to {ref.name} [low, high]" if ref is not None else ""
-    fig.suptitle(f"Energy per {report.unit} by estimator ({report.table.name} compute table)\n"
-                 "bars: components at "
-                 f"central constants; whiskers: every constant at its low..high end{vs}", fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.55 / height))
+    title = wrap_to(f"Energy per {report.unit} by estimator ({report.table.name} compute table)\n"
+                    "bars: components at central constants; whiskers: every constant at its low..high end"
+                    f"{vs}", fig.get_figwidth() - 0.3, 9)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()  # room for the (wrapped) suptitle included
     save_png(fig, target)
-
-
-def _band(ax: Any, xs: Sequence[float], low: Sequence[float], mid: Sequence[float], high: Sequence[float],
-          colour: str, label: str, style: str = "-") -> None:
-    ax.plot(xs, mid, style, color=colour, lw=1.5, label=label)
-    if any(h != lo for h, lo in zip(high, low, strict=True)):
-        ax.fill_between(xs, low, high, color=colour, alpha=0.15, lw=0)
 
 
 def _density_grid() -> list[float]:
@@ -102,85 +95,129 @@ def _density_grid() -> list[float]:
     return [_MIN_DENSITY * (1 / _MIN_DENSITY) ** (i / steps) for i in range(steps + 1)]
 
 
-def _panel(ax: Any, lines: NetLines, ann_name: str | None) -> None:
+_RUN_COLOURS = ("#3b75af", "#c23b3b", "#2ca6a4", "#8e6bbf", "#e08a2c", "#5a3e1b", "#d45087", "#666666")
+
+
+def _pct(density: float) -> str:
+    return f"{100 * density:.3g} %"
+
+
+def _verdict(star: float | None, whole: bool) -> str:
+    """What d* says, in words, for a legend entry."""
+    if star is None:
+        return "no break-even (energy does not grow with d)"
+    if star >= 1:
+        return f"cheaper at every density (d* {_pct(star)})"
+    if star <= 0:
+        return "never cheaper: its no-spike floor costs more" if whole else "never cheaper"
+    return f"d* = {_pct(star)}"
+
+
+Ends = tuple[float, float, float]  # (low, central, high): an energy, or a slope that may be negative
+
+
+def _ends(value: Any) -> Ends:
+    return value.low, value.central, value.high
+
+
+def _ratio_lines(at0: Ends, slope: Ends, versus: Ends, xs: Sequence[float]) -> list[list[float]]:
+    """Energy ÷ ``versus`` along ``xs`` at the low, central and high constants (NaN where not positive,
+    as a log axis needs)."""
+    return [[(base + rise * x) / ref if ref > 0 and base + rise * x > 0 else math.nan for x in xs]
+            for base, rise, ref in zip(at0, slope, versus, strict=True)]
+
+
+def _ratio_panel(ax: Any, found: Sequence[NetLines], colours: dict[str, str], ann_name: str | None) -> None:
+    """One estimator: every spiking model's energy ÷ its dense version against the input density."""
     xs = _density_grid()
     pct = [100 * x for x in xs]
-
-    def line(at0: float, at1: float) -> list[float]:
-        return [(at0 + (at1 - at0) * x) / 1e6 for x in xs]
-
-    a0, a1 = lines.at0, lines.at1
-    _band(ax, pct, line(a0.low, a1.low), line(a0.central, a1.central), line(a0.high, a1.high), "#3b75af",
-          "spike-driven layers")
-    c = lines.counterpart
-    _band(ax, pct, [c.low / 1e6] * len(xs), [c.central / 1e6] * len(xs), [c.high / 1e6] * len(xs), "#3b75af",
-          "their dense counterpart", "--")
-    ax.plot([100 * lines.density], [lines.layers.central / 1e6], "o", color="#3b75af", ms=5, zorder=4)
-    if lines.ann is not None:
-        f, m, d = lines.floor, lines.measured, lines.density
-
-        def whole(end: str) -> list[float]:
-            lo, hi = getattr(f, end), getattr(m, end)
-            return [(lo + (hi - lo) * x / d) / 1e6 for x in xs]
-
-        _band(ax, pct, whole("low"), whole("central"), whole("high"), "#c23b3b", "whole net")
-        a = lines.ann
-        _band(ax, pct, [a.low / 1e6] * len(xs), [a.central / 1e6] * len(xs), [a.high / 1e6] * len(xs),
-              "#c23b3b", f"{ann_name} (ANN)", "--")
-        ax.plot([100 * d], [m.central / 1e6], "o", color="#c23b3b", ms=5, zorder=4)
-    for k, (star, colour) in enumerate(((lines.breakeven, "#3b75af"), (lines.whole_breakeven, "#c23b3b"))):
-        if star is not None and _MIN_DENSITY <= star <= 1:
-            ax.axvline(100 * star, color=colour, ls=":", lw=1.2)
-            right = star > 0.1
-            ax.text(100 * star, 0.97 - 0.08 * k, f"d* {100 * star:.3g} %", color=colour, fontsize=7,
-                    ha="right" if right else "left", va="top", transform=ax.get_xaxis_transform(),
-                    bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1})
-    ax.axvline(100 * lines.density, color="black", lw=0.6, alpha=0.4)
+    values: list[float] = [1.0]
+    ax.axhline(1, color="black", lw=0.9, label="1× = break-even: costs what the dense version does")
+    for lines in found:
+        colour = colours[lines.run]
+        slope = tuple(b - a for a, b in zip(_ends(lines.at0), _ends(lines.at1), strict=True))
+        c = lines.counterpart.central
+        curves = [("spike-driven layers ÷ their dense counterpart", "-", "o", _ends(lines.at0), slope,
+                   _ends(lines.counterpart), lines.breakeven, lines.layers.central / c if c > 0 else math.nan,
+                   False)]
+        if lines.ann is not None and lines.density > 0:
+            d, f, m, a = lines.density, lines.floor, lines.measured, lines.ann.central
+            rise = tuple((hi - lo) / d for lo, hi in zip(_ends(f), _ends(m), strict=True))
+            curves.append((f"whole net ÷ {ann_name} (ANN)", "--", "s", _ends(f), rise, _ends(lines.ann),
+                           lines.whole_breakeven, m.central / a if a > 0 else math.nan, True))
+        for label, style, marker, at0, slope, versus, star, measured, whole in curves:
+            low, mid, high = _ratio_lines(at0, slope, versus, xs)
+            ax.plot(pct, mid, style, color=colour, lw=1.6,
+                    label=f"{lines.run}: {label}: {_verdict(star, whole)}")
+            if any(a != b for a, b in zip(low, high, strict=True)):
+                ax.fill_between(pct, low, high, color=colour, alpha=0.12, lw=0)
+            ax.plot([100 * lines.density], [measured], marker, color=colour, ms=5, zorder=4)
+            if star is not None and _MIN_DENSITY <= star <= 1:
+                ax.plot([100 * star] * 2, [0, 1], ":", color=colour, lw=1.2)
+                ax.plot([100 * star], [1], "D", color=colour, ms=4, zorder=5)
+            values += [v for v in (*low, *mid, *high, measured) if v == v]
     from matplotlib.ticker import FuncFormatter
 
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlim(100 * _MIN_DENSITY, 100)
+    ax.set_ylim(min(values) / 1.6, max(values) * 1.6)
     ax.xaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
-    ax.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}×"))
     ax.grid(alpha=0.25, which="both")
+    ax.set_xlabel("input spike density d of the spike-driven layers (%, log scale)", fontsize=7.5)
+    ax.set_ylabel("energy ÷ the dense version's (×, log scale)", fontsize=7.5)
+    ax.tick_params(labelsize=7)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=6.8, frameon=False, ncol=1)
+
+
+def breakeven_note(unit: str, ann_name: str | None) -> str:
+    """The words under breakeven.png: what its curves, d* and the no-spike floor are."""
+    whole = (f" Dashed: the whole spiking net ÷ the profiled ANN ({ann_name}), straight in d from its "
+             "no-spike floor (its left end: what the net costs with no spike at all, i.e. its real-valued "
+             "layers, norms, membrane updates and memory, whatever the spike rate) through the measured "
+             "point."
+             if ann_name else " (No ANN profiled: no whole-net comparison.)")
+    return (f"Each curve: energy per {unit} ÷ what the dense (non-spiking) version costs, so 1× is "
+            "break-even and below 1× spiking is cheaper. Solid: the spike-driven synaptic layers, all at "
+            "one common input spike density d, ÷ the same layers run densely (their dense counterpart)."
+            f"{whole} d* (the break-even input spike density, ◆): where a curve crosses 1×, i.e. where the "
+            "spiking layers cost what their dense counterpart does; below d* spiking is cheaper. Dots / "
+            "squares: as measured (the layers each at their own density). Bands: every energy constant "
+            "at its low..high end. Exact figures: breakeven.csv.")
 
 
 def plot_breakeven(target: Target, report: EnergyReport, found: Sequence[NetLines]) -> None:
-    """Energy against input spike density per spiking model and estimator (see the module docstring)."""
-    runs = list(dict.fromkeys(lines.run for lines in found))
-    specs = [m.spec for m in report.models]
-    by = {(lines.run, lines.spec): lines for lines in found}
-    cols = min(max(len(specs), 1), _MAX_COLUMNS)
-    per_run = math.ceil(len(specs) / cols)  # rows of panels per spiking model
-    height = 3.0 * max(len(runs) * per_run, 1) + 1.1
-    _, fig = new_figure(3.3 * cols + 0.6, height)
+    """One panel per estimator: each spiking model's energy ÷ its dense version against the input spike
+    density, d* marked and explained in the legend and the note below (see the module docstring)."""
+    specs = [m.spec for m in report.models if any(lines.spec == m.spec for lines in found)]
     if not found:
+        _, fig = new_figure(6.4, 3.0)
         fig.suptitle("Break-even input spike density")
         fig.text(0.5, 0.5, "no spiking model with spike-driven synaptic layers", ha="center", va="center")
         return save_png(fig, target)
-    axes = fig.subplots(len(runs) * per_run, cols, squeeze=False)
-    for ax in axes.flat:
-        ax.set_visible(False)
+    runs = list(dict.fromkeys(lines.run for lines in found))
+    colours = {run: _RUN_COLOURS[i % len(_RUN_COLOURS)] for i, run in enumerate(runs)}
     ann = report.reference.name if report.reference is not None else None
-    for i, run in enumerate(runs):
-        for k, spec in enumerate(specs):
-            lines = by.get((run, spec))
-            if lines is None:
-                continue
-            ax = axes[i * per_run + k // cols][k % cols]
-            ax.set_visible(True)
-            _panel(ax, lines, ann)
-            ax.set_title(f"{run}: {spec}", fontsize=8.5)
-            ax.set_xlabel("input spike density, % (log)", fontsize=7.5)
-            if k % cols == 0:
-                ax.set_ylabel(f"µJ per {report.unit} (log)", fontsize=8)
-            ax.tick_params(labelsize=7)
-    shown = [ax for ax in axes.flat if ax.get_visible()]
-    handles, labels = max((ax.get_legend_handles_labels() for ax in shown), key=lambda hl: len(hl[1]))
-    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7.5, frameon=False)
-    fig.suptitle("Energy against input spike density (bands: low..high; dots: measured, each layer at its "
-                 "own density; dotted: break-even d*)\nspike-driven layers: all at one common density d; "
-                 "whole net: linear from its no-spike floor through the measured point", fontsize=9)
-    fig.tight_layout(rect=(0, 0.45 / height, 1, 1 - 0.6 / height))
+    cols = min(len(specs), 2 if len(specs) <= 4 else 3)
+    rows = math.ceil(len(specs) / cols)
+    entries = 1 + len(runs) * (2 if ann else 1)
+    panel_height = 3.0 + 0.17 * entries + 0.45
+    width = 5.0 * cols + 0.3
+    note = wrap_to(breakeven_note(report.unit, ann), width - 0.4, 7.5)
+    title = wrap_to("Where spiking pays off: energy relative to the dense version against the input spike "
+                    f"density, per estimator ({report.table.name} compute table)", width - 0.4, 10)
+    note_height, title_height = text_height(note, 7.5) + 0.25, text_height(title, 10) + 0.2
+    _, fig = new_figure(width, rows * panel_height + note_height + title_height)
+    fig.set_layout_engine("constrained")
+    top, bottom = fig.subfigures(2, 1, height_ratios=[rows * panel_height + title_height, note_height])
+    top.suptitle(title, fontsize=10)
+    axes = top.subplots(rows, cols, squeeze=False, sharex=True)
+    for ax in axes.flat[len(specs):]:
+        ax.set_visible(False)
+    for ax, spec in zip(axes.flat, specs, strict=False):
+        _ratio_panel(ax, [lines for lines in found if lines.spec == spec], colours, ann)
+        ax.set_title(spec, fontsize=9.5, fontweight="bold")
+        ax.xaxis.set_tick_params(labelbottom=True)
+    bottom.text(0.02, 0.95, note, fontsize=7.5, va="top", ha="left")
     save_png(fig, target)

@@ -4,7 +4,12 @@ A selection is a list of **specs**, spelled as the engine's registry
 (``spikeprof.profiler.energy.estimators.ESTIMATORS``) spells its estimators, with the dataflow
 after a colon for an estimator that needs one: ``paper``, ``compute``, ``memory:event``,
 ``memory:dense``, ``hardware:loihi``, ``simple``, ... (``valid_specs()`` lists them from the
-registry), or ``hardware:FILE.json`` for a user hardware profile (``hardware.load_profile``).
+registry), or ``hardware:FILE.json`` for a user hardware profile (``hardware.load_profile``). A
+memory-traffic estimator takes its weight-reuse policy after an ``@`` (``REUSE_SEPARATOR``):
+``memory:event@step``, ``memory:dense@stationary``; none, or ``@call``, is the default ``call`` (weights
+read once per call; the spec is then written without the suffix: ``memory:event``). ``paper:global``
+is another name of ``paper`` (the global density); ``paper:worst`` is the paper's worked example (the
+worst neuron layer's density).
 The spec is the estimator's one name in every report file: the ``estimator`` column of
 ``energy.csv`` / ``breakeven.csv``, the ``energy_pj[SPEC]`` columns of ``summary.csv``, the figures
 and ``report.md``.
@@ -27,14 +32,23 @@ from dataclasses import dataclass, field, replace
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler.energy import EnergyTable
-from spikeprof.profiler.energy.estimators import ESTIMATORS, Estimate, EstimatorInfo, estimate, get_estimator
+from spikeprof.profiler.energy.estimators import (
+    ALIASES,
+    ESTIMATORS,
+    Estimate,
+    EstimatorInfo,
+    estimate,
+    get_estimator,
+)
 from spikeprof.profiler.energy.hardware import HardwareProfile, load_profile
 from spikeprof.profiler.energy.models import Context
 from spikeprof.profiler.energy.ranges import Range
+from spikeprof.profiler.energy.reuse import DEFAULT_REUSE, REUSE_POLICIES, check_reuse
 from spikeprof.profiler.result import DATAFLOWS, LayerProfile, StepProfile
 from spikeprof.reporting.rollouts import RolloutProfile
 
 SEPARATOR = ":"
+REUSE_SEPARATOR = "@"
 DEFAULT_SPECS = ("paper", "compute", "memory:event", "hardware:loihi")
 HARDWARE = "hardware"  # the registry's estimator for a given (user) profile
 _USER_PROFILE = f"{HARDWARE}{SEPARATOR}FILE.json"
@@ -44,12 +58,14 @@ _CLOSE = 1e-9  # relative tolerance of the per-step split's check
 @dataclass(frozen=True)
 class EnergyModel:
     """One selected estimator: its ``spec`` (the name everywhere in the reports), the registry
-    ``estimator`` it runs, its ``dataflow`` (None: does not apply) and a user ``hardware`` profile."""
+    ``estimator`` it runs, its ``dataflow`` (None: does not apply), a user ``hardware`` profile and the
+    weight-``reuse`` policy of a memory-traffic estimator (``reuse.REUSE_POLICIES``)."""
 
     spec: str
     estimator: str
     dataflow: str | None = None
     hardware: HardwareProfile | None = None
+    reuse: str = DEFAULT_REUSE
 
     @property
     def info(self) -> EstimatorInfo:
@@ -57,16 +73,37 @@ class EnergyModel:
 
 
 def valid_specs() -> list[str]:
-    """Every spec the registry offers (estimators needing a dataflow once per dataflow)."""
-    specs = []
+    """Every spec the registry offers (estimators needing a dataflow once per dataflow, then those
+    with a weight-reuse policy once per policy other than the default)."""
+    specs, reused = [], []
     for name, info in ESTIMATORS.items():
-        specs += [f"{name}{SEPARATOR}{flow}" for flow in DATAFLOWS] if info.needs_dataflow else [name]
-    return specs
+        flows = [f"{name}{SEPARATOR}{flow}" for flow in DATAFLOWS] if info.needs_dataflow else [name]
+        specs += flows
+        if info.uses_reuse:
+            reused += [f"{spec}{REUSE_SEPARATOR}{policy}" for spec in flows for policy in REUSE_POLICIES
+                       if policy != DEFAULT_REUSE]
+    return specs + reused
+
+
+def _with_reuse(spec: str, policy: str) -> EnergyModel:
+    """``spec@policy`` (see the module docstring)."""
+    model = parse_spec(spec)
+    if not model.info.uses_reuse:
+        users = [name for name, info in ESTIMATORS.items() if info.uses_reuse]
+        raise SpikeprofError(f"energy model {spec!r} takes no weight reuse policy "
+                             f"({REUSE_SEPARATOR}{policy}); only {', '.join(users)} does")
+    check_reuse(policy)
+    label = spec if policy == DEFAULT_REUSE else f"{spec}{REUSE_SEPARATOR}{policy}"
+    return replace(model, spec=label, reuse=policy)
 
 
 def parse_spec(text: str) -> EnergyModel:
     """One spec (see the module docstring); anything else is a one-line SpikeprofError with the choices."""
     spec = text.strip()
+    if REUSE_SEPARATOR in spec and not spec.endswith(".json"):
+        base, _, policy = spec.rpartition(REUSE_SEPARATOR)
+        return _with_reuse(base.strip(), policy.strip())
+    spec = ALIASES.get(spec, spec)
     name, _, flow = spec.rpartition(SEPARATOR)
     if spec in ESTIMATORS and not ESTIMATORS[spec].needs_dataflow:
         return EnergyModel(spec, spec)
@@ -106,7 +143,8 @@ def parse_specs(values: Iterable[str] | None) -> tuple[EnergyModel, ...]:
 def context(run: RolloutProfile, model: EnergyModel, table: EnergyTable) -> Context:
     """The context ``estimate`` derives for ``run`` under ``model`` (per-net facts filled in)."""
     flow = model.dataflow if model.info.needs_dataflow else None
-    return Context(table, run.num_steps, flow, model.hardware, run.param_bytes).derive(run.result)
+    return Context(table, run.num_steps, flow, model.hardware, run.param_bytes,
+                   reuse=model.reuse).derive(run.result)
 
 
 @dataclass(frozen=True)
@@ -168,7 +206,8 @@ def model_energy(run: RolloutProfile, model: EnergyModel, table: EnergyTable) ->
     """``run`` under ``model``: the engine's estimate per decision and the per-step split."""
     info = model.info
     total = estimate(model.estimator, run.result, table=table, num_steps=run.num_steps,
-                     dataflow=model.dataflow, hardware=model.hardware, param_bytes=run.param_bytes)
+                     dataflow=model.dataflow, hardware=model.hardware, param_bytes=run.param_bytes,
+                     reuse=model.reuse)
     per = total.per(run.decisions)
     ctx = context(run, model, table)
     steps = {}

@@ -3,6 +3,7 @@ energy section. Every energy in pJ per decision (columns: ``reporting.columns``)
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -78,7 +79,7 @@ def times(value: Range | None) -> str:
 
 
 def _pct(value: float | None) -> str:
-    return "-" if value is None else f"{100 * value:.3g} %"
+    return "-" if value is None else f"{significant(100 * value)} %"
 
 
 def models_doc(report: EnergyReport) -> list[dict[str, Any]]:
@@ -152,8 +153,8 @@ def _breakeven_section(report: EnergyReport, breakeven: Sequence[dict[str, Any]]
         versus = ("spike-driven vs counterpart" if row["versus"] == COUNTERPART
                   else f"whole vs {row['versus']}")
         lines.append(f"| {row['model']} | {row['estimator']} | {versus} | {_pct(row['density'])} | {star} | "
-                     f"{row['verdict']} | {row['snn_pj'] / 1e6:.4g} | {row['floor_pj'] / 1e6:.4g} | "
-                     f"{row['ann_pj'] / 1e6:.4g} |")
+                     f"{row['verdict']} | {significant(row['snn_pj'] / 1e6)} | "
+                     f"{significant(row['floor_pj'] / 1e6)} | {significant(row['ann_pj'] / 1e6)} |")
     return [*lines, ""]
 
 
@@ -174,3 +175,49 @@ def _sources_section(report: EnergyReport) -> list[str]:
               f"{report.table.e_ac:g}, e_add {report.table.e_add:g}, e_mult {report.table.e_mult:g} pJ); "
               "every constant with its range: `spikeprof energy-models`."]
     return lines
+
+
+# -- report.md's numbers: 4 significant digits, densities in %, energies in µJ --------------------
+
+#: Significant digits of report.md's numbers (the CSVs keep 10).
+DIGITS = 4
+_SI = ((1e9, 1e9, " G"), (1e6, 1e6, " M"), (1e4, 1e3, " k"))  # (from, divide by, suffix)
+
+
+def significant(value: float, digits: int = DIGITS) -> str:
+    """``value`` with ``digits`` significant digits, positional (``0.00007948``, ``2168``, ``16.16``)."""
+    if value == 0 or not math.isfinite(value):
+        return f"{value:g}"
+    decimals = digits - 1 - math.floor(math.log10(abs(value)))
+    rounded = round(value, decimals)  # decimals < 0: 9530581 -> 9531000
+    text = f"{rounded:.{max(decimals, 0)}f}"
+    return text.rstrip("0").rstrip(".") if "." in text else text
+
+
+def count(value: float) -> str:
+    """A per-decision count: 4 significant digits, ``k`` / ``M`` / ``G`` from 10,000 (``10.04 M``)."""
+    for start, scale, suffix in _SI:
+        if abs(value) >= start:
+            return significant(value / scale) + suffix
+    return significant(value)
+
+
+def markdown_unit(column: str) -> str:
+    """The unit report.md writes ``column`` in: ``%`` (densities), ``µJ`` (pJ energies), ``×`` (ratios to
+    the ANN), else ``""``."""
+    if "density" in column:
+        return "%"
+    if "vs_ann" in column:
+        return "×"
+    return "µJ" if "_pj" in column else ""
+
+
+def markdown_cell(column: str, value: float) -> str:
+    """report.md's cell of the number ``value`` in ``column``: densities in %, energies in µJ, other
+    numbers (counts, returns, ratios) with 4 significant digits, counts from 10,000 with k / M / G."""
+    unit = markdown_unit(column)
+    if unit == "%":
+        return significant(100 * value)
+    if unit == "µJ":
+        return significant(value / 1e6)
+    return count(value)

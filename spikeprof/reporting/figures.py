@@ -1,7 +1,8 @@
 """The profile report's figures (PNG), and the figure helpers every spikeprof PNG is drawn with.
 
-* ``density_per_layer.png``: per-layer output spike density (%), +1 and -1 spikes stacked;
-* ``density_over_time.png``: spike density (%) of each spiking layer at each time step t.
+* ``density_per_layer.png``: per-layer output spike density (%), +1 and -1 spikes stacked (one x scale);
+* ``density_over_time.png``: spike density (%) of each spiking layer at each time step t (one colour
+  scale for every model).
 
 The energy figures (``energy_per_decision.png``, ``breakeven.png``) are in ``energy_figures``.
 
@@ -40,6 +41,20 @@ def save_png(fig: Any, target: Target) -> None:
 
     fig.savefig(target, format="png", metadata={"Software": None})
     plt.close(fig)
+
+
+def wrap_to(text: str, width: float, fontsize: float) -> str:
+    """``text`` wrapped to fit ``width`` inches at ``fontsize`` points (each paragraph, i.e. each line of
+    ``text``, on its own lines): a title or note that is never cut off at the figure's edges."""
+    import textwrap
+
+    chars = max(int(width * 72 / (0.55 * fontsize)), 20)  # a generous mean glyph width (DejaVu Sans)
+    return "\n".join(textwrap.fill(line, chars) for line in text.split("\n"))
+
+
+def text_height(text: str, fontsize: float) -> float:
+    """The height in inches of ``text`` (already wrapped) at ``fontsize`` points, line spacing included."""
+    return (text.count("\n") + 1) * fontsize * 1.25 / 72
 
 
 def _spiking(runs: Sequence[RolloutProfile]) -> list[RolloutProfile]:
@@ -81,7 +96,7 @@ def plot_density_per_layer(target: Target, runs: Sequence[RolloutProfile], table
         ax.set_yticks(list(y), [lay.name for lay in layers], fontsize=7)
         ax.invert_yaxis()
         ax.set_xlim(0, max(100 * top * 1.25, 1.0))
-        ax.set_xlabel("spike density (%)")
+        ax.set_xlabel("spike density (% of the layer's outputs)")
         ax.set_title(f"{run.name} ({run.variant}), mean {100 * run.result.density:.2f} %", fontsize=9)
         ax.grid(axis="x", alpha=0.3)
     axes[0].legend(loc="lower right", fontsize=7)
@@ -97,14 +112,16 @@ def plot_density_over_time(target: Target, runs: Sequence[RolloutProfile], table
     if not spiking:
         return _no_data(fig, target, title)
     axes = fig.subplots(1, len(spiking), squeeze=False)[0]
+    top = max((100 * s.density for r in spiking for lay in r.result.neuron_layers for s in lay.steps),
+              default=0.0) or 1.0  # one colour scale: the panels compare at a glance
     for ax, run in zip(axes, spiking, strict=True):
         layers = run.result.neuron_layers
         steps = max(len(lay.steps) for lay in layers)
         grid = [
             [100 * s.density for s in lay.steps] + [math.nan] * (steps - len(lay.steps)) for lay in layers
         ]
-        image = ax.imshow(grid, aspect="auto", cmap="viridis", vmin=0)
-        bright = 0.6 * max((v for row in grid for v in row if not math.isnan(v)), default=0.0)
+        image = ax.imshow(grid, aspect="auto", cmap="viridis", vmin=0, vmax=top)
+        bright = 0.6 * top
         for i, values in enumerate(grid):
             for t, v in enumerate(values):
                 if not math.isnan(v):
@@ -119,9 +136,9 @@ def plot_density_over_time(target: Target, runs: Sequence[RolloutProfile], table
                     )
         ax.set_yticks(range(len(layers)), [lay.name for lay in layers], fontsize=7)
         ax.set_xticks(range(steps))
-        ax.set_xlabel("time step t")
+        ax.set_xlabel("time step t within a decision (0..T-1)")
         ax.set_title(f"{run.name} ({run.variant})", fontsize=9)
-        fig.colorbar(image, ax=ax, label="density (%)")
+        fig.colorbar(image, ax=ax, label="spike density (% of the layer's outputs)")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     save_png(fig, target)

@@ -44,6 +44,9 @@ def _runs(result: ProfileResult, name: str | None):
 
 
 def _check_finite(result: ProfileResult) -> None:
+    if result.nonfinite_layers:
+        raise SpikeprofError("refusing to write a baseline: the parameters of "
+                             f"{', '.join(result.nonfinite_layers)} hold NaN or infinite values")
     bad = [lay.name for lay in result.neuron_layers if lay.neuron_outputs and math.isnan(lay.density)]
     if bad:
         raise SpikeprofError(f"refusing to write a baseline: densities of {', '.join(bad)} are NaN")
@@ -91,6 +94,9 @@ def assert_within_baseline(
     from spikeprof.reporting import baseline
 
     base = baseline.read_baseline(Path(path))
+    if result.nonfinite_layers:
+        raise AssertionError(f"the parameters of {', '.join(result.nonfinite_layers)} hold NaN or infinite "
+                             "values: the gate fails")
     runs = _runs(result, name)
     if runs[0].name not in base.models and len(base.models) == 1 and name is None:
         runs = _runs(result, next(iter(base.models)))

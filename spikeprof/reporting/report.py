@@ -14,8 +14,8 @@ is in pJ (``energy_pj_episode``: per episode). Files (:func:`write_report`):
 * ``breakeven.csv``: break-even input spike densities of the spiking models (``columns.BREAKEVEN``);
 * ``density_per_layer.png``, ``density_over_time.png`` (``figures``), ``energy_per_decision.png``,
   ``breakeven.png`` (``energy_figures``);
-* with ``formats`` ``json`` / ``md``: ``layers.json`` + ``timesteps.json`` / ``report.md`` (with an
-  energy section: estimators x models with ranges, break-even, notes, sources).
+* ``report.md`` (with an energy section: estimators x models with ranges, break-even, notes,
+  sources); with ``formats`` ``json``: ``layers.json`` + ``timesteps.json``.
 
 Numbers are written with 10 significant digits, so the same profile gives byte-identical CSVs.
 """
@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from spikeprof.files import atomic_write, atomic_write_text, cell, csv_text, json_text
+from spikeprof.files import atomic_write, atomic_write_text, cell, csv_text, json_text, write_folder
 from spikeprof.profiler import energy
 from spikeprof.reporting import columns, energy_figures, figures
 from spikeprof.reporting.energy_breakeven import all_lines, breakeven_rows
@@ -49,10 +49,22 @@ _FIGURES = (
 
 
 def markdown_table(rows: Sequence[dict[str, Any]], names: Sequence[str]) -> str:
-    """A Markdown table of ``rows`` with the columns ``names`` (cells as in the CSVs)."""
-    lines = ["| " + " | ".join(names) + " |", "|" + "---|" * len(names)]
+    """A Markdown table of ``rows`` with the columns ``names``, for reading: the CSVs' column names, a
+    first row of units (densities in %, energies in µJ), numbers with 4 significant digits
+    (``energy_tables.markdown_cell``; the CSVs keep every digit), numeric columns right-aligned;
+    text cells as in the CSVs."""
+    from spikeprof.reporting.energy_tables import markdown_cell, markdown_unit
+
+    def number(value: Any) -> bool:
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and value == value  # not NaN
+
+    numeric = [any(number(row.get(c)) for row in rows) for c in names]
+    units = ["*unit*" if i == 0 else markdown_unit(c) for i, c in enumerate(names)]
+    lines = ["| " + " | ".join(names) + " |", "|" + "".join("---:|" if n else "---|" for n in numeric),
+             "| " + " | ".join(units) + " |"]
     for row in rows:
-        lines.append("| " + " | ".join(cell(row.get(c)) for c in names) + " |")
+        lines.append("| " + " | ".join(markdown_cell(c, row[c]) if number(row.get(c)) else cell(row.get(c))
+                                       for c in names) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -61,10 +73,13 @@ def markdown_report(
     unit: str = "decision",
 ) -> str:
     """``report.md``: the models table, ``energy`` (the energy section), the layers table (columns marked
-    ``in_markdown``; the models table's energy is the compute-only layerwise figure)."""
+    ``in_markdown``; the models table's energy is the compute-only layerwise figure). Counts and energies
+    per ``unit``; numbers for reading (``markdown_table``), the exact ones in the CSVs."""
     return (
-        f"# spikeprof profile\n\nPer {unit}; energy in pJ "
-        f"({table_name} table).\n\n## Models\n\n{markdown_table(summary, columns.SUMMARY_MARKDOWN)}\n"
+        f"# spikeprof profile\n\nPer {unit}; energies in µJ ({table_name} table), densities in % of the "
+        "outputs (or inputs) that are non-zero, counts with k = thousand and M = million; 4 significant "
+        "digits (the CSVs hold every digit, their energies in pJ and densities as fractions 0..1)."
+        f"\n\n## Models\n\n{markdown_table(summary, columns.SUMMARY_MARKDOWN)}\n"
         f"{energy + chr(10) if energy else ''}"
         f"## Layers\n\n{markdown_table(layers, columns.LAYER_MARKDOWN)}"
     )
@@ -79,11 +94,34 @@ def write_report(
     run_info: dict[str, Any] | None = None,
     energy_models: Sequence[EnergyModel] | None = None,
 ) -> list[Path]:
-    """Write every report file into the existing folder ``out``; return the paths written.
+    """Write every report file into the folder ``out``, as a unit (``files.write_folder``: a reader
+    sees the previous report or this one, never a mix; other files in ``out`` are kept); return the
+    paths written. ``report.md`` is always written; ``formats`` may add ``json``.
 
     ``energy_models``: the selected estimators (``energy_models.parse_specs``; None: the default).
     """
-    out = Path(out)
+    return write_folder(Path(out), REPORT_FILES, lambda folder: _write_files(
+        folder, runs, table, formats=formats, run_info=run_info, energy_models=energy_models))
+
+
+#: Every file name a report folder may hold from spikeprof (owned by the unit write: an old one the
+#: new report does not write is dropped, so no file of an earlier run stays beside a newer one).
+REPORT_FILES = frozenset({
+    "layers.csv", "timesteps.csv", "summary.csv", "energy.csv", "breakeven.csv", "summary.json",
+    "layers.json", "timesteps.json", "report.md", "density_per_layer.png", "density_over_time.png",
+    "energy_per_decision.png", "breakeven.png", "training_step.csv",
+})
+
+
+def _write_files(
+    out: Path,
+    runs: Sequence[RolloutProfile],
+    table: energy.EnergyTable,
+    *,
+    formats: Sequence[str],
+    run_info: dict[str, Any] | None,
+    energy_models: Sequence[EnergyModel] | None,
+) -> list[Path]:
     models = tuple(energy_models) if energy_models is not None else parse_specs(None)
     report = energy_report(runs, models, table)
     layers, steps, summary = layer_rows(runs, table), timestep_rows(runs), summary_rows(runs, table)
@@ -112,14 +150,15 @@ def write_report(
         "models": summary,
         "energy_notes": notes_doc(report),
         "unclassified": unclassified,
+        "nonfinite_layers": {run.name: list(run.result.nonfinite_layers) for run in runs
+                             if run.result.nonfinite_layers},
     }
     text("summary.json", json_text(document))
     if "json" in formats:
         text("layers.json", json_text(layers))
         text("timesteps.json", json_text(steps))
-    if "md" in formats:
-        text("report.md", markdown_report(summary, layers, table.name, markdown_energy(report, breakeven),
-                                          unit=report.unit))
+    text("report.md", markdown_report(summary, layers, table.name, markdown_energy(report, breakeven),
+                                      unit=report.unit))
     for name, plot in _FIGURES:
         written.append(atomic_write(out / name, lambda handle, plot=plot: plot(handle, runs, table)))
     written += _energy_figures(out, report)

@@ -3,7 +3,7 @@
 * ``return_crash.png``: greedy return per episode and crash rate (fraction of episodes with a
   crash) per variant: one dot per seed, the mean with its 95 % bootstrap interval;
 * ``density_per_layer.png``: per spiking variant, each spiking layer's spike density (%) across
-  seeds: mean and 95 % interval;
+  seeds: mean and 95 % interval, one x scale for every variant;
 * ``energy_vs_return.png``: compute energy per decision (µJ, layerwise, fp32 table; log axis)
   against return: one dot per seed and, per variant, a cross at the means whose arms are the two
   95 % intervals (a log energy axis when the energies span more than a factor 3).
@@ -62,7 +62,8 @@ def plot_return_crash(target: Target, tables: SweepTables) -> None:
     _, fig = new_figure(max(6.0, 1.6 * len(variants) + 3.0), 3.8)
     if not tables.done():
         return _no_data(fig, target, _title(tables), "no finished trials")
-    panels = (("return_mean", "return per episode"), ("crash_rate", "crash rate (episodes with a crash)"))
+    panels = (("return_mean", "return per episode (reward units)"),
+              ("crash_rate", "crash rate (fraction of episodes with a crash)"))
     for k, (metric, label) in enumerate(panels):
         ax = fig.add_subplot(1, 2, k + 1)
         for x, variant in enumerate(variants):
@@ -92,8 +93,13 @@ def plot_density_per_layer(target: Target, tables: SweepTables) -> None:
     _, fig = new_figure(4.2 * max(len(spiking), 1) + 1.5, 1.6 + 0.3 * most)
     if not spiking:
         return _no_data(fig, target, _title(tables), "no finished trial of a spiking variant")
+    # One x scale for every panel: the variants are compared side by side.
+    right = max(100 * (r["ci_high"] if r["ci_high"] is not None else r["mean"]) for r in tables.layers
+                if r["variant"] in spiking)
+    shared = None
     for k, variant in enumerate(spiking):
-        ax = fig.add_subplot(1, len(spiking), k + 1)
+        ax = fig.add_subplot(1, len(spiking), k + 1, sharex=shared)
+        shared = shared or ax
         rows = [r for r in tables.layers if r["variant"] == variant]
         ys = range(len(rows))
         means = [100 * r["mean"] for r in rows]
@@ -102,7 +108,8 @@ def plot_density_per_layer(target: Target, tables: SweepTables) -> None:
         ax.barh(list(ys), means, xerr=err, color=_colour(tables, variant), alpha=0.75, capsize=3)
         ax.set_yticks(list(ys), [r["layer"] for r in rows], fontsize=7)
         ax.invert_yaxis()
-        ax.set_xlabel("spike density (%)")
+        ax.set_xlim(0, max(1.1 * right, 1.0))
+        ax.set_xlabel("spike density (% of the layer's outputs)")
         n = max(r["n"] for r in rows)
         ax.set_title(f"{variant} (n={n} seed{'' if n == 1 else 's'})", fontsize=9)
         ax.grid(axis="x", alpha=0.3)
@@ -139,7 +146,7 @@ def plot_energy_vs_return(target: Target, tables: SweepTables) -> None:
         ax.xaxis.set_major_formatter(LogFormatter(labelOnlyBase=False))
         ax.xaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(2, 0.4)))
     ax.set_xlabel("compute energy per decision (µJ, fp32, layerwise" + ("; log scale)" if log_axis else ")"))
-    ax.set_ylabel("return per episode")
+    ax.set_ylabel("return per episode (reward units)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     ax.set_title(_title(tables), fontsize=8)

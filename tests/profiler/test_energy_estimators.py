@@ -72,10 +72,11 @@ def test_memory_charges_bytes_at_the_placed_level():
     est = estimate("memory", res, dataflow="event")
     ev = res.layer("(root)").traffic["event"]
     # 48 parameter bytes and 56 activation bytes (32 in, 24 out) per call: both in the 8 KiB SRAM,
-    # 10 pJ per 8 bytes
-    assert est.components["weights"].central == pytest.approx(ev.weights * 10 / 8)
-    assert est.components["state"].central == pytest.approx(ev.state * 10 / 8)
-    assert est.components["weights"].high == pytest.approx(ev.weights * 13.9143 / 8, rel=1e-4)
+    # 10 pJ per 64-bit word. The event rule's reads are random 4-byte accesses (a weight per AC, an
+    # accumulator read and write per AC): each costs one whole word (Horowitz), not half of one.
+    assert est.components["weights"].central == pytest.approx(ev.weights / 4 * 10)  # 9 reads
+    assert est.components["state"].central == pytest.approx(ev.state / 4 * 10)  # 18 accesses
+    assert est.components["weights"].high == pytest.approx(ev.weights / 4 * 13.9143, rel=1e-4)
 
 
 def test_breakeven_compute_closed_form():

@@ -183,3 +183,17 @@ def test_snn_rleaky_one_to_one_charges_only_the_recurrent_add():
     result = _run(Loop(snn.RLeaky(beta=0.5, V=0.5, all_to_all=False)), CURRENT)
     assert [layer.name for layer in result.layers] == ["lif"]  # V * spk: no row, no multiply
     assert result.layer("lif").neuron_ops == 3 * 2 * 4 + 2
+
+
+def test_every_op_the_table_names_exists_on_the_pinned_torch_and_none_is_listed_twice(monkeypatch):
+    from spikeprof.errors import SpikeprofError
+    from spikeprof.profiler import optable
+
+    names = [name for group, _ in optable.GROUPS for name in group.split()]
+    assert [n for n in names if optable._packet(n) is None] == []  # a misspelled name would be skipped
+    assert len(names) == len(set(names))
+    doubled = (*optable.GROUPS, ("mm", optable.rules.FREE))
+    monkeypatch.setattr(optable, "GROUPS", doubled)
+    monkeypatch.setattr(optable, "_BUILTIN", None)
+    with pytest.raises(SpikeprofError, match="lists aten.mm twice"):
+        optable.builtin_rules()

@@ -304,3 +304,42 @@ def test_an_estimate_prints_readably_in_uj():
     assert text.startswith("memory, event dataflow: ") and " uJ (" in text and "Range(" not in text
     total = estimate("compute", result, num_steps=T).total
     assert str(total).startswith(f"{total.central:.4g}") and "Range(" not in str(total)
+
+
+def test_the_same_model_and_inputs_give_byte_identical_tables(tmp_path):
+    outs = []
+    for run in ("a", "b"):
+        torch.manual_seed(0)
+        model = Stepped()
+        (tmp_path / run).mkdir()
+        profile_model(model, torch.rand(T, B, N)).to_csv(tmp_path / run)
+        outs.append(tmp_path / run)
+    for name in ("layers.csv", "timesteps.csv"):
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes()
+
+
+def test_stand_in_classes_named_and_placed_like_the_frameworks_are_recognised():
+    def standin(package, name, bases=(nn.Module,), **attrs):
+        return type(name, bases, {"__module__": package, **attrs})
+
+    base = standin("spikingjelly.activation_based.neuron.base_node", "BaseNode")
+    lif = standin("spikingjelly.activation_based.neuron.lif", "LIFNode", (base,))
+    ternary = standin("spikingjelly.activation_based.neuron.ternary", "TernaryIFNode", (base,))
+    cell = standin("norse.torch.module.snn", "SNNCell")
+    li = standin("norse.torch.module.leaky_integrator", "LICell", (cell,))
+    stateful = standin("sinabs.layers.stateful_layer", "StatefulLayer")
+    iaf = standin("sinabs.layers.iaf", "IAF", (stateful,))
+    other = standin("mylib.neurons", "LIFNode")  # the right name in the wrong package
+    m = lif()
+    m.step_mode, m.v_reset = "m", None
+    assert (frameworks.recognise(m).kind, frameworks.recognise(m).framework) == ("binary", "spikingjelly")
+    assert frameworks.recognise(m).layout(m, torch.zeros(T, B, N)) == (T, "time-major")
+    assert frameworks.recognise(ternary()).kind == "ternary"
+    assert frameworks.recognise(li()) is None  # a leaky integrator emits voltages
+    spiking = iaf()
+    spiking.spike_fn = type("MultiSpike", (), {})
+    assert frameworks.recognise(spiking).kind == "count"
+    silent = iaf()
+    silent.spike_fn = None
+    assert frameworks.recognise(silent) is None
+    assert frameworks.recognise(other()) is None

@@ -6,11 +6,13 @@ coincidences, quadratic in density), every estimator is linear in the input dens
 events = d x input numel, ACs = events x the measured mean fan-out (ACs / input non-zeros), the
 event dataflow's weight reads and accumulator read-modify-writes are linear in ACs (its bias
 reads are fixed), and the input events are routed to the layer (``hardware``: events x
-spike_routed; ``memory`` under ``event``: events x address bytes at the layer's activation level);
+spike_routed; ``memory`` under ``event``: one word access per event at the layer's activation level);
 ``lemaire`` / ``lemaire-exact`` charge per event (FIFO read, weights, membranes, addressing) and
 per output (bias), at capacities that do not depend on the density.
-So ``E_snn(d) = fixed + slope x d``, evaluated at d = 0 and d = 1. ``paper`` reads ``d`` as its
-density: ``E_snn(d) = dense_macs x E_AC x d``.
+So ``E_snn(d) = fixed + slope x d``, evaluated at d = 0 and d = 1. ``paper`` and ``paper:worst`` read
+``d`` as their density: ``E_snn(d) = dense_macs x E_AC x d``. ``memory`` prices the weights of both nets
+under the context's reuse policy (``reuse``): the counterpart reads its weights once per decision under
+``call`` and ``step`` (it runs one step), none under ``stationary``.
 
 The ANN counterpart is the same layer run densely for one time step per decision: MACs = dense_macs
 / T, no ACs, the dense dataflow's traffic / T (weights read once per step), other ops / T, its
@@ -32,6 +34,7 @@ from dataclasses import dataclass, replace
 from spikeprof.profiler.energy.estimators import ESTIMATORS, EstimatorInfo, get_estimator
 from spikeprof.profiler.energy.models import Context
 from spikeprof.profiler.energy.ranges import Range
+from spikeprof.profiler.energy.reuse import DEFAULT_REUSE, check_reuse, words_per_access
 from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES, EnergyTable
 from spikeprof.profiler.result import LayerProfile, OpGroup, ProfileResult, Synapses, Traffic
 
@@ -111,16 +114,16 @@ def _routing(info: EstimatorInfo, layer: LayerProfile, ctx: Context, events: flo
             profile = PROFILES[name.removeprefix("hardware:")]
         routed = profile.spike_routed if profile is not None else None
         return routed * events if routed is not None else Range.exact(0.0)
-    if name == "memory" and ctx.dataflow == "event":
+    if name == "memory" and ctx.dataflow == "event":  # one word access per routed spike (``reuse``)
         level = ctx.act_level.get(layer.name, ctx.levels[0])
-        return level.byte_energy * (events * ctx.address_bytes)
+        return level.word_energy * (events * words_per_access(ctx.address_bytes, 1))
     return Range.exact(0.0)
 
 
 def snn_energy(info: EstimatorInfo, layer: LayerProfile, ctx: Context, density: float) -> Range:
     """E_snn(density) of one eligible layer, pJ (totals over the run)."""
     scaled = what_if(layer, density)
-    parts, _ = info.function(scaled, replace(ctx, density=density))
+    parts, _ = info.function(scaled, replace(ctx, density=density, worst_density=density))
     return Range.sum(parts.values()) + _routing(info, layer, ctx, density * layer.input_numel)
 
 
@@ -165,17 +168,19 @@ def breakeven(
     table: EnergyTable = TABLES[DEFAULT_TABLE],
     param_bytes: Mapping[str, int] | None = None,
     hardware=None,  # noqa: ANN001 - a HardwareProfile for the plain "hardware" estimator
+    reuse: str = DEFAULT_REUSE,
 ) -> list[BreakEven]:
     """Rows per eligible layer and for the whole net (last), per estimator and dataflow (memory: both).
 
-    ``num_steps``: the spiking net's T. An empty list when no layer is eligible.
+    ``num_steps``: the spiking net's T; ``reuse``: the weight-reuse policy (``memory``). An empty list
+    when no layer is eligible.
     """
     layers = [layer for layer in result.layers if eligible(layer)]
     rows: list[BreakEven] = []
     if not layers:
         return rows
     for info, flow in _configs(estimators):
-        ctx = Context(table, num_steps, flow, hardware, param_bytes).derive(result)
+        ctx = Context(table, num_steps, flow, hardware, param_bytes, reuse=check_reuse(reuse)).derive(result)
         rows += [_row(layer.name, info, ctx, [layer]) for layer in layers]
         rows.append(_row(NET, info, ctx, layers))
     return rows

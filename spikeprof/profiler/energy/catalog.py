@@ -15,6 +15,7 @@ from spikeprof.profiler.energy.estimators import ESTIMATORS as REGISTRY
 from spikeprof.profiler.energy.hardware import PROFILES, HardwareProfile
 from spikeprof.profiler.energy.memory import LEVELS
 from spikeprof.profiler.energy.ranges import Range
+from spikeprof.profiler.energy.reuse import DEFAULT_REUSE, REUSE_NOTES
 from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES
 
 
@@ -92,6 +93,7 @@ def estimators_section() -> Section:
     rows = [(info.name, info.includes, info.excludes) for info in REGISTRY.values()]
     notes = [f"{info.name}: source: {info.sources}" for info in REGISTRY.values()]
     notes.append("memory: per dataflow (dense | event); hardware: also any user profile; all in pJ as ranges")
+    notes.append("paper:global: another name of paper (the global density); paper:worst: the worst layer's")
     fifo = constants.LEMAIRE_FIFO.central
     notes.append("lemaire, lemaire-exact: 32-bit words x pJ/byte of the array that holds them: "
                  "SpikingJelly's interpolation of the lemaire sram points in its size (central), the hull "
@@ -101,10 +103,27 @@ def estimators_section() -> Section:
     return Section("Named estimators (pJ)", columns, rows, notes)
 
 
+def reuse_section() -> Section:
+    """The weight-reuse policies of the memory-traffic pricing (``reuse``)."""
+    rows = [(name + (" (default)" if name == DEFAULT_REUSE else ""), note)
+            for name, note in REUSE_NOTES.items()]
+    notes = ["memory:dense / memory:event take one after an @: memory:event@step, memory:dense@stationary "
+             "(none: call); the event rule's weight reads per AC are kept under call and step, dropped "
+             "under stationary (a product's other operand, an activation, is read per AC under every one)",
+             "lemaire, lemaire-exact: SpikingJelly's model, a weight read per use from the layer's own array "
+             "(no policy); hardware:*: weights on chip, i.e. stationary",
+             "memory:event: each random event access (a read per AC, an accumulator read or write, a routed "
+             "spike) costs one 64-bit word of the level it hits; accumulators placed by one time step's "
+             "outputs"]
+    return Section("Weight reuse (memory estimators)", ("policy", "weights read"), rows, notes)
+
+
 def catalog(user_profiles: Iterable[HardwareProfile] = ()) -> list[Section]:
-    """Every section, built-ins first, then ``user_profiles``, then the estimators line."""
+    """Every section, built-ins first, then ``user_profiles``, then the estimators and the weight reuse
+    policies."""
     sections = [tables_section(), memory_section(), constants_section()]
     sections += [profile_section(profile) for profile in PROFILES.values()]
     sections += [profile_section(profile, "User profile") for profile in user_profiles]
     sections.append(estimators_section())
+    sections.append(reuse_section())
     return sections

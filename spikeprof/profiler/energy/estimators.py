@@ -9,9 +9,13 @@ estimator              formula (totals, pJ)                                compo
 =====================  ==================================================  ==============================
 paper                  SNN: dense_macs / T x E_AC x T x global density;    compute
                        ANN: dense_macs / T x E_MAC (the appendix)
+paper:worst            paper at the worst neuron layer's spike density     compute
+                       (the paper's worked example: 17 %, T = 5)
 compute                macs x e_mac + acs x e_ac + other adds / mults      mac, ac, other
 memory (dataflow)      compute + traffic bytes x pJ/byte of the memory     compute, weights, activations,
-                       level that holds the datum                          state, spikes
+                       level that holds the datum; weights under a reuse   state, spikes
+                       policy (call | step | stationary); random event
+                       accesses one 64-bit word each
 hardware:<profile>     synaptic ops (ACs + MACs) x synop + neuron updates  synaptic, neuron, routing
                        (active / inactive) + spikes routed (0 hops)
 simple                 SpikingJelly 2.0 estimate_simple_energy: MAC x 4.6  mac, ac, parameters, state
@@ -26,7 +30,9 @@ lemaire-exact          lemaire with the exact event fan-outs (the          as le
                        counter's ACs) and attention products
 =====================  ==================================================  ==============================
 
-Sources: each ``EstimatorInfo.sources``; the formulas in :mod:`models` and :mod:`lemaire`.
+Sources: each ``EstimatorInfo.sources``; the formulas in :mod:`models` and :mod:`lemaire`; the weight
+reuse policies (``estimate(..., reuse=)``, ``memory`` only) in :mod:`reuse`. ``ALIASES``: other names
+of an estimator (``paper:global`` is ``paper``).
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ from spikeprof.profiler.energy import constants, lemaire, models
 from spikeprof.profiler.energy.hardware import PROFILES, HardwareProfile
 from spikeprof.profiler.energy.models import Context
 from spikeprof.profiler.energy.ranges import Range
+from spikeprof.profiler.energy.reuse import DEFAULT_REUSE, check_reuse
 from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES, EnergyTable
 from spikeprof.profiler.result import ProfileResult
 
@@ -95,6 +102,7 @@ class EstimatorInfo:
     excludes: str
     sources: str
     needs_dataflow: bool = False
+    uses_reuse: bool = False  # the weight-reuse policy applies (``reuse``)
 
 
 def _hardware(profile: HardwareProfile) -> LayerModel:
@@ -125,9 +133,13 @@ ESTIMATORS: dict[str, EstimatorInfo] = {
     "memory": EstimatorInfo(
         "memory", models.memory_layer,
         "compute + traffic bytes (weights, activations, state, routed spikes) x pJ/byte of the memory level "
-        "that holds the datum (weights by parameter bytes, activations by footprint per call)",
-        "norm / elementwise traffic, caches and reuse beyond the dataflow's, leakage, moves between levels",
-        f"{constants.HOROWITZ}; {constants.SJ_LEMAIRE}; {constants.QUALIA}", needs_dataflow=True),
+        "that holds the datum (weights by parameter bytes, read per the reuse policy: once per call by "
+        "default; activations by footprint per call; event accumulators by one step's outputs); random "
+        "event accesses (reads per AC, accumulator read / write, routed spikes) one 64-bit word each",
+        "norm / elementwise traffic, caches and reuse beyond the dataflow's and the policy's, leakage, "
+        "moves between levels",
+        f"{constants.HOROWITZ}; {constants.SJ_LEMAIRE}; {constants.QUALIA}", needs_dataflow=True,
+        uses_reuse=True),
     "simple": EstimatorInfo(
         "simple", models.simple_layer,
         "MACs x e_mac + ACs x e_ac + 24.96 pJ/byte x (weights read per use, no reuse, in layers with "
@@ -148,18 +160,25 @@ ESTIMATORS: dict[str, EstimatorInfo] = {
         "accumulator read + written per AC)",
         _LEMAIRE_EXCLUDES, _LEMAIRE_SOURCES),
 }
-for _name in ("loihi", "truenorth", "spinnaker2"):
+ESTIMATORS["paper:worst"] = EstimatorInfo(  # after the first ones: the choices list starts as before
+    "paper:worst", models.paper_worst_layer,
+    "the seed paper's worked example: as paper, at the worst (highest) spike density of any neuron "
+    "layer (17 %, T = 5: 0.9 x 5 x 0.17 = 0.765 pJ per op)",
+    "everything else: other ops, value-aware counts, memory; one density", constants.HOROWITZ)
+for _name in PROFILES:
     _profile = PROFILES[_name]
     ESTIMATORS[f"hardware:{_name}"] = EstimatorInfo(
         f"hardware:{_name}", _hardware(_profile), HW_INCLUDES, f"{HW_EXCLUDES}; {_profile.excludes}",
         _profile.source)
 HARDWARE = EstimatorInfo("hardware", models.hardware_layer, HW_INCLUDES, HW_EXCLUDES, "the given profile")
+ALIASES = {"paper:global": "paper"}  # another name of a registered estimator
 
 
 def get_estimator(name: str) -> EstimatorInfo:
-    """A registered estimator by name (``hardware`` alone: the profile passed to ``estimate``)."""
+    """A registered estimator by name or alias (``hardware`` alone: the profile passed to ``estimate``)."""
     if name == "hardware":
         return HARDWARE
+    name = ALIASES.get(name, name)
     if name not in ESTIMATORS:
         raise SpikeprofError(f"unknown estimator {name!r}; valid choices: {', '.join(ESTIMATORS)}, hardware")
     return ESTIMATORS[name]
@@ -175,18 +194,21 @@ def estimate(
     hardware: HardwareProfile | None = None,
     param_bytes: Mapping[str, int] | None = None,
     context: Context | None = None,
+    reuse: str = DEFAULT_REUSE,
 ) -> Estimate:
     """Estimator ``name`` on ``result``: totals over the run, per layer, pJ as Ranges.
 
     ``num_steps``: T of the net (``paper``); ``dataflow``: ``dense`` / ``event`` (``memory``: required);
     ``hardware``: a profile (``hardware``); ``param_bytes``: ``models.parameter_bytes(model)``
-    (``memory``'s weight placement). ``context``: a ready ``Context`` instead of those.
+    (``memory``'s weight placement); ``reuse``: the weight-reuse policy (``memory``: ``call``, the
+    default, ``step`` or ``stationary``; see ``reuse``). ``context``: a ready ``Context`` instead of those.
     """
     info = get_estimator(name)
+    check_reuse(reuse)
     if info.needs_dataflow and dataflow is None and (context is None or context.dataflow is None):
         raise SpikeprofError(f"estimator {name} needs a dataflow: dense or event")
     flow = dataflow if info.needs_dataflow else None
-    ctx = context or Context(table, num_steps, flow, hardware, param_bytes)
+    ctx = context or Context(table, num_steps, flow, hardware, param_bytes, reuse=reuse)
     ctx = ctx.derive(result)
     layers: dict[str, dict[str, Range]] = {}
     counts: dict[str, float] = {}

@@ -19,6 +19,13 @@ from spikeprof.profiler.energy.compute import layerwise_energy, paper_energy
 from spikeprof.profiler.energy.hardware import HardwareProfile, profile_energy
 from spikeprof.profiler.energy.memory import LEVELS, MemoryLevel, place
 from spikeprof.profiler.energy.ranges import Range
+from spikeprof.profiler.energy.reuse import (
+    DEFAULT_REUSE,
+    accumulator_traffic,
+    check_reuse,
+    weight_traffic,
+    words_per_access,
+)
 from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES, EnergyTable
 from spikeprof.profiler.result import DATAFLOWS, LayerProfile, ProfileResult, Traffic
 from spikeprof.profiler.scopes import ROOT_NAME
@@ -49,9 +56,11 @@ class Context:
     ``dataflow``: ``"dense"`` / ``"event"`` (memory-aware models); ``hardware``: a profile;
     ``param_bytes``: {layer: parameter bytes} (``parameter_bytes(model)``; absent: a layer's dense
     weight bytes per call, which is ``steps_per_call`` x its parameters, an upper bound);
-    ``address_bytes``: bytes per routed spike in a what-if (break-even). Derived per net by
-    ``derive``: ``spiking``, the global ``density``, and the memory level of each layer's weights,
-    activations and routed spikes.
+    ``address_bytes``: bytes per routed spike in a what-if (break-even); ``reuse``: the weight-reuse
+    policy of the memory-traffic pricing (``reuse.REUSE_POLICIES``: call, step, stationary). Derived
+    per net by ``derive``: ``spiking``, the global ``density`` and the worst layer's
+    (``worst_density``: the highest spike density of a neuron layer), and the memory level of each
+    layer's weights, activations, routed spikes and event accumulators (one time step's outputs).
     """
 
     table: EnergyTable = TABLES[DEFAULT_TABLE]
@@ -61,11 +70,14 @@ class Context:
     param_bytes: Mapping[str, int] | None = None
     address_bytes: int = ADDRESS_BYTES
     levels: tuple[MemoryLevel, ...] = LEVELS
+    reuse: str = DEFAULT_REUSE
     spiking: bool = False
     density: float = 0.0
+    worst_density: float = 0.0
     weight_level: Mapping[str, MemoryLevel] = field(default_factory=dict)
     act_level: Mapping[str, MemoryLevel] = field(default_factory=dict)
     spike_level: Mapping[str, MemoryLevel] = field(default_factory=dict)
+    acc_level: Mapping[str, MemoryLevel] = field(default_factory=dict)
 
     def derive(self, result: ProfileResult) -> Context:
         """This context with the per-net facts of ``result`` filled in (see ``memory``)."""
@@ -73,29 +85,39 @@ class Context:
             raise SpikeprofError(f"num_steps must be >= 1, got {self.num_steps}")
         if self.dataflow is not None:
             check_choice("dataflow", self.dataflow, DATAFLOWS)
-        weights, acts = {}, {}
+        check_reuse(self.reuse)
+        weights, acts, accs = {}, {}, {}
         for layer in result.layers:
             dense = layer.traffic.get("dense", Traffic())
             calls = max(layer.calls, 1)
             own = self.param_bytes.get(layer.name) if self.param_bytes is not None else None
             weights[layer.name] = place(int(own if own is not None else dense.weights // calls), self.levels)
             acts[layer.name] = place(int((dense.inputs + dense.outputs) // calls), self.levels)
+            accs[layer.name] = place(math.ceil(accumulator_traffic(layer).capacity), self.levels)
         density = result.density
         clean = 0.0 if math.isnan(density) else density
-        return replace(self, spiking=bool(result.neuron_layers), density=clean, weight_level=weights,
-                       act_level=acts, spike_level=dict(acts))
+        worst = max((lay.density for lay in result.neuron_layers if not math.isnan(lay.density)), default=0.0)
+        return replace(self, spiking=bool(result.neuron_layers), density=clean, worst_density=worst,
+                       weight_level=weights, act_level=acts, spike_level=dict(acts), acc_level=accs)
 
 
-def paper_layer(layer: LayerProfile, ctx: Context) -> tuple[Components, Counts]:
+def paper_layer(layer: LayerProfile, ctx: Context, *, worst: bool = False) -> tuple[Components, Counts]:
     """The appendix formula on this layer's share: ``paper_energy(dense_macs / T, ...)`` (see ``compute``).
 
-    SNN: ``dense_macs / T x e_ac x T x density`` (density = the net's global spike density);
-    ANN: ``dense_macs x e_mac`` (an ANN runs one step; ``T`` does not apply). Summed over layers
-    this is the net's figure.
+    SNN: ``dense_macs / T x e_ac x T x density``, density = the net's global spike density (``paper``)
+    or, ``worst``, the highest spike density of any of its neuron layers (``paper:worst``: the paper's
+    worked example, 17 % at T = 5: 0.9 x 5 x 0.17 = 0.765 pJ per op); ANN: ``dense_macs x e_mac`` (an
+    ANN runs one step; ``T`` does not apply). Summed over layers this is the net's figure.
     """
     flops = layer.dense_macs / ctx.num_steps if ctx.spiking else layer.dense_macs
-    pj = paper_energy(flops, ctx.table, spiking=ctx.spiking, num_steps=ctx.num_steps, density=ctx.density)
+    density = ctx.worst_density if worst else ctx.density
+    pj = paper_energy(flops, ctx.table, spiking=ctx.spiking, num_steps=ctx.num_steps, density=density)
     return {"compute": Range.exact(pj)}, {"flops": flops}
+
+
+def paper_worst_layer(layer: LayerProfile, ctx: Context) -> tuple[Components, Counts]:
+    """``paper:worst``: ``paper_layer`` at the worst (highest) neuron layer's spike density."""
+    return paper_layer(layer, ctx, worst=True)
 
 
 def compute_layer(layer: LayerProfile, ctx: Context) -> tuple[Components, Counts]:
@@ -110,27 +132,44 @@ def _compute_total(layer: LayerProfile, ctx: Context) -> Range:
 
 
 def memory_layer(layer: LayerProfile, ctx: Context) -> tuple[Components, Counts]:
-    """compute + traffic bytes x pJ per byte of the level that holds the datum, under ``ctx.dataflow``.
+    """compute + traffic x pJ of the level that holds the datum, under ``ctx.dataflow`` and ``ctx.reuse``.
 
-    weights: ``traffic.weights`` at the level of the layer's parameter bytes; activations:
-    ``inputs + outputs`` and state: ``state`` at the level placed by the layer's activation footprint
-    per call (dense inputs + outputs bytes / calls); spikes: ``spikes_routed`` at the emitting neuron
-    layer's activation level, standing in for the destination's (a ``ProfileResult`` has no graph, and
-    its layer order is definition order, not data flow; the routed spikes are the emitter's output,
-    the destination's input, a datum of the same size).
+    weights: the layer's weight bytes under the reuse policy (``reuse.weight_traffic``) at the level
+    of its parameter bytes; activations: ``inputs + outputs`` and the neurons' state at the level
+    placed by the layer's activation footprint per call (dense inputs + outputs bytes / calls);
+    spikes: ``spikes_routed`` at the emitting neuron layer's activation level, standing in for the
+    destination's (a ``ProfileResult`` has no graph, and its layer order is definition order, not
+    data flow; the routed spikes are the emitter's output, the destination's input, a datum of the
+    same size). Streams cost per byte (a word's energy / 8); the event dataflow's random accesses
+    (reads per AC, accumulator read-modify-writes, routed spikes) cost one 64-bit word access each
+    (``ceil(bytes / 8)`` words), the accumulators at the level of one time step's outputs.
     """
     if ctx.dataflow is None:
         raise SpikeprofError("the memory estimator needs a dataflow: dense or event")
     t = layer.traffic.get(ctx.dataflow, Traffic())
     act = ctx.act_level.get(layer.name, ctx.levels[0])
+    wlevel = ctx.weight_level.get(layer.name, ctx.levels[0])
+    w = weight_traffic(layer, ctx.dataflow, ctx.reuse)
+    weights = wlevel.byte_energy * w.stream + wlevel.word_energy * w.read_words
+    spike_level = ctx.spike_level.get(layer.name, act)
+    if ctx.dataflow == "event":
+        acc = accumulator_traffic(layer)
+        neuron_state = max(t.state - acc.nbytes, 0)
+        state = act.byte_energy * neuron_state + ctx.acc_level.get(layer.name, act).word_energy * acc.words
+        spikes = layer.events if t.spikes_routed else 0
+        spike_words = spikes * words_per_access(t.spikes_routed, spikes)
+        routed = spike_level.word_energy * spike_words
+    else:
+        state, routed = act.byte_energy * t.state, spike_level.byte_energy * t.spikes_routed
     parts = {
         "compute": _compute_total(layer, ctx),
-        "weights": ctx.weight_level.get(layer.name, ctx.levels[0]).byte_energy * t.weights,
+        "weights": weights,
         "activations": act.byte_energy * (t.inputs + t.outputs),
-        "state": act.byte_energy * t.state,
-        "spikes": ctx.spike_level.get(layer.name, act).byte_energy * t.spikes_routed,
+        "state": state,
+        "spikes": routed,
     }
-    return parts, {"bytes": t.total, "fallback_ops": t.fallback_ops}
+    priced = t.total - t.weights + w.stream + w.read_bytes
+    return parts, {"bytes": priced, "fallback_ops": t.fallback_ops}
 
 
 def hardware_layer(layer: LayerProfile, ctx: Context, profile: HardwareProfile | None = None) -> tuple[

@@ -1,17 +1,15 @@
-"""The C source of spikeprof's kernels (compiled and loaded by ``spikeprof.nets.native``).
-
-Functions (float32 unless noted; every kernel runs a part ``[begin, end)`` of its outer range so
-that ``native.split_run`` can share the work among threads):
-
-* ``rate_encode_u8``: the Bernoulli rate code of a uint8 image, its draws taken from a torch CPU
-  generator's own mt19937 state (see ``spikeprof.nets.encoding``);
-* ``lif_forward`` / ``lif_backward``: T steps of the binary or ternary LIF neuron and their
-  reverse-time gradient (see ``spikeprof.nets.lif_kernels``);
-* ``ttsa_forward`` / ``ttsa_backward``: TTSA's ``BSN(Q K^T) V`` over T steps and its gradients
-  (see ``spikeprof.nets.ttsa_kernel`` and ``native``'s docstring for the bit-for-bit argument).
-"""
-
-SOURCE = r"""
+/* The C source of spikeprof's kernels (compiled and loaded by ``spikeprof.nets.native``).
+   
+   Functions (float32 unless noted; every kernel runs a part ``[begin, end)`` of its outer range so
+   that ``native.split_run`` can share the work among threads):
+   
+   * ``rate_encode_u8``: the Bernoulli rate code of a uint8 image, its draws taken from a torch CPU
+     generator's own mt19937 state (see ``spikeprof.nets.encoding``);
+   * ``lif_forward`` / ``lif_backward``: T steps of the binary or ternary LIF neuron and their
+     reverse-time gradient (see ``spikeprof.nets.lif_kernels``);
+   * ``ttsa_forward`` / ``ttsa_backward``: TTSA's ``BSN(Q K^T) V`` over T steps and its gradients
+     (see ``spikeprof.nets.ttsa_kernel`` and ``native``'s docstring for the bit-for-bit argument).
+*/
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
@@ -397,4 +395,3 @@ void ttsa_backward(int T, int B, int H, int Nq, int Nk, const float *q, const fl
         }
     }
 }
-"""
