@@ -6,7 +6,7 @@ profiler's non-zero counts (``spikeprof.profiler.nonzero``).
 the build fails, or ``SPIKEPROF_NATIVE=0``; callers then take their pure-PyTorch paths. A shared
 object is cached in ``$XDG_CACHE_HOME/spikeprof`` (else ``~/.cache/spikeprof``) under a name that
 hashes the source, the compiler's version, the flags and the CPU, so a build is made once per
-machine (about 0.5 s) and a cached ``-march=native`` build never runs on another CPU. ctypes
+machine and a cached ``-march=native`` build never runs on another CPU. ctypes
 releases the GIL during a call.
 """
 

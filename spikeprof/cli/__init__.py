@@ -99,7 +99,7 @@ for _module in (obs, train, profile, curves, energy, sweep):
 
 def main() -> None:
     """Console-script entry point."""
-    # Transparent huge pages for torch's CPU allocator: ~2x faster large allocations (spiking
+    # Transparent huge pages for torch's CPU allocator: faster large allocations (spiking
     # nets allocate big per-step maps); no effect on results. Must be set before torch loads.
     os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
     app(prog_name="spikeprof")  # the name error lines give, however the script was started

@@ -46,10 +46,7 @@ _FUSED = True
 neuron calls use these kernels, TTSA's attention map the C kernel of ``ttsa_kernel`` and SSA the
 cheaper product order (both only where no dispatch mode or hook watches); off: the per-step
 reference path everywhere. Same spikes and membranes bit for bit either way (tests), gradients to
-float rounding. Measured on the 2-core AVX2 machine, idle (``benchmarks/bench_update.py``, one
-thread, paper preset, batch 32, glibc told to keep freed memory, ``spikeprof.rl.memory``): a TTSA
-update 1.450 s off, 0.571 s on; SSA 1.133 s off, 0.432 s on; a greedy TTSA action 18.6 ms off,
-8.7 ms on."""
+float rounding. How much faster: ``benchmarks/bench_update.py`` (figures in benchmarks/RESULTS.md)."""
 
 
 def fused_enabled() -> bool:

@@ -11,7 +11,7 @@ The vector code has three branches, picked by the compiler's target: AVX-512 (16
 one register), AVX2 + FMA (two 8-lane halves) and a portable one-lane-at-a-time version; all do
 the same operations lane by lane (tests build each branch with ``build_with`` and compare them
 with the reference). Without the AVX2 branch an AVX2-only CPU ran the portable loops, which gcc
-left scalar: TTSA's forward took 36 ms per sample at the paper preset instead of about 1 ms.
+left scalar: many times slower.
 
 ``ttsa_forward`` runs TTSA's ``BSN(Q K^T) V`` for a block of 16 queries of one batch-head at a
 time, all T steps of it, with the attention map's membrane ``[Nk, 16]`` kept in the core's L1

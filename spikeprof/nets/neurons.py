@@ -153,8 +153,7 @@ class LeakyNeuron(nn.Module):
 
     def _set_state(self, mem: torch.Tensor, last_spk: torch.Tensor | None) -> None:
         # nn.Module.__setattr__ re-registers a buffer on every assignment (type checks, hooks), twice
-        # per neuron call and per reset; written directly, a small fused call ([5, 512]) took 45 us
-        # instead of 72 us (measured on the shared 2-core VM).
+        # per neuron call and per reset: a large share of a small fused call.
         self._buffers["mem"] = mem
         self.__dict__["_last_spk"] = last_spk
 

@@ -75,7 +75,7 @@ class CountingMode(TorchDispatchMode):
 
     @classmethod
     def _should_skip_dynamo(cls) -> bool:
-        # Skips torch's per-op "disable dynamo" wrapper around __torch_dispatch__ (~10 us an op);
+        # Skips torch's per-op "disable dynamo" wrapper around __torch_dispatch__ (a cost on every op);
         # the profiler runs eager models, it is not meant to run under torch.compile.
         return False
 

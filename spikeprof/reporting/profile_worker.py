@@ -1,7 +1,7 @@
 """The profiler in a second process, fed the rollout's observations while the environment steps.
 
 Why: a profiled forward costs more than a plain one (the counting, and the reference paths it must
-see: 3.3 -> 7.6 ms for TTSA at the cpu preset, against a ~20 ms highway step), and on a machine with
+see; still less than a highway step), and on a machine with
 two cores the counting does not have to wait for the environment. So ``profile_rollouts(...,
 overlap=True)`` plays the episodes as ``evaluate`` does, acting with a plain forward of the model,
 and sends every episode start and every observation to a worker process that holds a copy of the
@@ -14,8 +14,8 @@ rollout).
 
 The worker is a fresh interpreter (``subprocess``, POSIX: a socket pair; not multiprocessing's
 spawn, which would re-run the caller's ``__main__``) with the parent's environment. One worker
-serves a process's profiling sessions one after another (``shared_worker``: its ~2 s start is paid
-once, not per checkpoint). A session begins with ``(spec, threads, fused)``: the network rebuilt
+serves a process's profiling sessions one after another (``shared_worker``: its start, seconds of imports, is
+paid once, not per checkpoint). A session begins with ``(spec, threads, fused)``: the network rebuilt
 from its ``variant``, ``config`` and state dict, the torch thread count and the fused-kernel switch;
 then ``("reset", seed)`` and ``("obs", {key: array})`` messages, and ``("end", None)``, answered by
 ``("done", result, actions)``. A failure is answered ``("error", kind, message)`` at once (the
@@ -83,7 +83,7 @@ def main() -> None:
         while _serve(conn, *_get(conn)):
             pass
     conn.close()
-    # Everything is sent: skip the interpreter's teardown (~0.35 s with torch loaded).
+    # Everything is sent: skip the interpreter's teardown (slow with torch loaded).
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(0)
@@ -138,7 +138,7 @@ class ProfileWorker:
     next session; ``close()`` stops it (after any failure: the worker exits when a session fails).
     Messages are pickled at once (the arrays may be reused by the caller) and sent by a thread from
     a queue of at most ``QUEUE_LIMIT``: a socket holds ~10 observations, and the worker, busy with
-    its ~2 s of imports at first, would otherwise hold the rollout back to its own pace.
+    its imports at first, would otherwise hold the rollout back to its own pace.
     """
 
     QUEUE_LIMIT = 4096  # observations (~21 kB each at the cpu preset); beyond it the rollout waits

@@ -114,8 +114,7 @@ def _profile_in_worker(policy, name: str, scenario: str, preset: str, episodes: 
     """The episodes played with ``policy``'s plain forwards, counted by a ``ProfileWorker``.
 
     The two processes share this one's torch threads: OpenMP threads that outnumber the cores spin
-    against each other (2 + 2 threads on 2 cores: one conv2d call took 11 ms, a TTSA forward 134 ms under
-    cProfile, against 3.3 ms plain)."""
+    against each other, which slows both processes many times over (measured: benchmarks/RESULTS.md)."""
     threads = torch.get_num_threads()
     share = max(1, threads // 2)
     worker = profile_worker.shared_worker()

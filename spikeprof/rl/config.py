@@ -79,7 +79,7 @@ DQN_PRESETS: dict[str, DQNConfig] = {
         # ANN pilot still drove always-FASTER into crashes (eval return 5.6), with these 23.6.
         gamma=0.8,
         learning_rate=5e-4,
-        # A spiking update (batch 32, T = 5) costs ~0.2-0.3 s here; 2e4 of them would take 1.5 h.
+        # A spiking update (batch 32, T = 5) is the run's main cost: one per 4 steps, as the paper.
         train_frequency=4,
         # In worker processes: simulation overlaps learning on the second core.
         num_envs=2,

@@ -16,8 +16,8 @@ Speed (the ``cpu`` preset): the environments run in worker processes (gymnasium'
 ``AsyncVectorEnv``, :mod:`spikeprof.rl.vector_env`) and simulation overlaps learning on the two
 cores. The actions of step t+1 come from ``learner.actor``, a copy of the online net taken before
 step t's updates, so a thread (:func:`step_and_act`) can collect step t, act and send step t+1
-while the learner still updates: without it the workers idled through every update (a
-cpu-preset TTSA update takes ~100 ms, a step ~20 ms). This one-step policy lag is the only
+while the learner still updates: without it the workers idled through every update (an
+update takes several environment steps' time). This one-step policy lag is the only
 difference from the textbook loop. Results do not depend on timing: the same seed gives the same
 run, with worker processes or without.
 """

@@ -59,7 +59,7 @@ class Learner:
         torch.manual_seed(spec.seed)
         q_net = nets.build(spec.variant, obs_space).to(device)
         target_net = nets.build(spec.variant, obs_space).to(device)
-        # foreach: the per-parameter loop's numbers bit for bit; a step 2.1 ms, not 2.8 (cpu-preset TTSA).
+        # foreach: the per-parameter loop's numbers bit for bit, in fewer ops.
         optimizer = torch.optim.Adam(q_net.parameters(), lr=spec.dqn.learning_rate, foreach=True)
         rb = ReplayBuffer(spec.dqn.buffer_size, obs_space, seed=spec.seed)
         actor = copy.deepcopy(q_net).eval()

@@ -6,9 +6,8 @@ block above the mmap threshold (128 kB, rising to at most 32 MB) gets fresh page
 on every allocation and returns them on free, and the top of the heap is trimmed back to the
 kernel: each update then pays a page fault and the zeroing of every page of those tensors again.
 ``keep_freed_memory()`` turns both off for this process: blocks come from the heap and freed ones
-are reused, so the process keeps its peak footprint (fine for a training run). Measured on the
-2-core machine (``benchmarks/bench_update.py``, shared, paper preset, TTSA): 0.93-0.95 s per
-update before, 0.55-0.56 s after, the same run otherwise.
+are reused, so the process keeps its peak footprint (fine for a training run); the same run
+otherwise, faster (``benchmarks/bench_update.py``).
 """
 
 from __future__ import annotations

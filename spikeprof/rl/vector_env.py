@@ -20,7 +20,7 @@ import numpy as np
 
 # Scheduling priority of the env workers below the learner's (``os.nice`` increment). The learner's
 # updates are a run's critical path: sharing 2 cores with the learner at equal priority, the workers
-# stretched a cpu-preset TTSA update from ~100 to ~130 ms. Niced, they still get every cycle the
+# stretched its updates. Niced, they still get every cycle the
 # learner leaves (the scheduler wastes none), only not the learner's. No effect with idle cores.
 WORKER_NICE = 10
 

@@ -171,7 +171,7 @@ def _rasterise(grid, distance, value, cos, sin, k, decay, geometry: LidarGeometr
 
 
 # The same points in C: per point the same float64 operations in the same order (no contraction into
-# fused multiply-adds), so the same cells and values; about 20x faster on 800 hit rays.
+# fused multiply-adds), so the same cells and values, without the Python loop.
 _SOURCE = cbuild.source(__package__, "lidar_raster.c")
 _LIB: object = None
 # Portable (no -march=native): the raster's double arithmetic in the order written.
@@ -201,7 +201,7 @@ def _rasterise_native(lib, grid, distance, value, cos, sin, decay, geometry: Lid
 
 def grid_to_rgb(grid: np.ndarray, v_max: float) -> np.ndarray:
     """Map a grid in m/s to uint8 RGB (3, H, W): viridis(grid / v_max), clipped to [0, 1]."""
-    return np.take(viridis_lut(), colormap_index(grid / v_max), axis=1)  # = lut[:, index], 4x faster
+    return np.take(viridis_lut(), colormap_index(grid / v_max), axis=1)  # = lut[:, index], one gather
 
 
 def lidar_image(scan: np.ndarray, ego_speed: float, heading: float, geometry: LidarGeometry) -> np.ndarray:

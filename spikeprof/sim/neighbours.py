@@ -3,7 +3,7 @@
 highway-env finds a vehicle's leader and follower by projecting *every* vehicle onto the lane
 (``lane.local_coordinates`` and ``lane.on_lane``, two small numpy calls each). Its IDM / MOBIL
 drivers ask about 130 times per policy step, so at the ``cpu`` preset (21 vehicles) this search
-alone took 10.5 of the 31 ms of a highway step (timed call by call over 200 random-action steps).
+alone took a third of a highway step.
 
 :func:`neighbour_vehicles` projects all vehicles in one cheap pass of Python float arithmetic and
 uses it only to *prune*: a vehicle whose approximate coordinates leave no doubt (off the lane, or
@@ -13,7 +13,7 @@ calls, in the original order and with the original comparisons (ties included). 
 the original's whatever rounding numpy's 2-vector ``dot`` uses on the machine. Covered case: a
 :class:`~highway_env.road.lane.StraightLane` (the class itself, not a subclass) without
 ``neighbour_vehicles_connected_lanes`` (highway); anything else (the roundabout's circular and
-sine lanes) calls the original. One call: 78 -> 28 us (``timeit``, a cpu-preset highway road).
+sine lanes) calls the original.
 
 :func:`install` patches ``highway_env.road.road.Road`` (``spikeprof.sim.envs.make_env`` calls it);
 ``SPIKEPROF_FAST_SIM=0`` leaves highway-env untouched.

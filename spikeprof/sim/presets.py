@@ -154,9 +154,8 @@ CPU = Preset(
 # BEV 64x64 at 1 px/m and LiDAR 75x75 at 1 m keep the same field of view at 1/4 of the pixels (a
 # vehicle, 5 x 2 m, still covers ~10 LiDAR cells), so the conv stacks cost ~4x less per frame.
 # Kept equal on purpose: roundabout simulation, LiDAR range, sample step (same decay per metre),
-# v_max, integer grid, and the 800 LiDAR cells: measured on the 2-core machine, highway-env's
-# LiDAR trace takes ~5.4 ms of a ~44 ms highway-fast-v0 step at 800 cells and ~1.8 ms at 200,
-# an ~8% saving that would leave ~1.2 m between rays at the crop edge, coarser than a voxel.
+# v_max, integer grid, and the 800 LiDAR cells: 200 cells would save under a tenth of a
+# highway-fast-v0 step but leave ~1.2 m between rays at the crop edge, coarser than a voxel.
 
 _BY_NAME = {"paper": PAPER, "cpu": CPU}
 

@@ -2,7 +2,7 @@
 
 highway-env's IDM / MOBIL drivers and their controllers clip scalars with ``np.clip`` about 800
 times per policy step at the ``cpu`` preset; on a float that goes through numpy's array
-machinery and costs ~5 us, ~4 ms of a ~23 ms highway step. :func:`clip` returns what ``np.clip``
+machinery, a sixth of a highway step in all. :func:`clip` returns what ``np.clip``
 returns for a Python or numpy float between two real bounds (an ``np.float64``, the same bits:
 numpy's ``min(max(x, lo), hi)`` with its NaN and signed-zero rules) and for a Python int
 between two ints (an ``np.int64``); anything else (arrays, ``out=``, other dtypes) goes to
