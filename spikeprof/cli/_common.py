@@ -48,10 +48,17 @@ def check_out_file(path: Path) -> Path:
 
 
 def check_out_folder(path: Path) -> Path:
-    """Refuse an output folder whose parent does not exist, or that is a file; return it expanded."""
+    """Refuse an output folder that is a file or whose parent cannot be made (a missing parent is
+    created, as ``mkdir -p``: ``--out runs/NAME`` works in a fresh clone); return it expanded."""
     path = path.expanduser()
-    if not path.parent.resolve().is_dir():
-        raise SpikeprofError(f"output folder's parent does not exist: {path.parent.resolve()}")
+    parent = path.parent.resolve()
+    if not parent.is_dir():
+        if parent.exists():
+            raise SpikeprofError(f"output folder's parent is a file: {parent}")
+        try:  # mkdir -p, as a user of --out runs/NAME expects
+            parent.mkdir(parents=True)
+        except OSError as exc:
+            raise SpikeprofError(f"cannot create {parent}: {exc.strerror or exc}") from None
     if path.exists() and not path.is_dir():
         raise SpikeprofError(f"--out is a file, not a folder: {path}")
     return path

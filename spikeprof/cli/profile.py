@@ -121,7 +121,7 @@ def profile(
     out: Path | None = typer.Option(
         None,
         "--out",
-        help="Report folder, written as a unit (created if its parent exists; default: runs/<first "
+        help="Report folder, written as a unit (created, with its parents; default: runs/<first "
              "checkpoint's name>)",
     ),
     energy_table: str | None = typer.Option(None, "--energy-table", help=_TABLE_HELP),
@@ -148,7 +148,7 @@ def profile(
         check_user_options(checkpoints, model, inputs)
         if model:
             return profile_user_models(model, inputs, time_layout, time_steps, out, energy_table, e_mac,
-                                        e_ac, energy_model, formats)
+                                       e_ac, energy_model, formats, seed)
         from spikeprof.errors import check_choice, check_positive, check_seed
         from spikeprof.profiler.energy import resolve_table
         from spikeprof.reporting.energy_models import parse_specs

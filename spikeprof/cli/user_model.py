@@ -31,7 +31,8 @@ LAYOUT_HELP = (
 )
 
 
-def user_runs(models: list[str], inputs: Path | None, time_layout: str, time_steps: int | None):
+def user_runs(models: list[str], inputs: Path | None, time_layout: str, time_steps: int | None,
+              seed: int = 0):
     """``ModelRun`` of every --model on --inputs (bad input: one line, exit 2)."""
     from spikeprof.reporting.user_models import profile_user_model
 
@@ -39,7 +40,7 @@ def user_runs(models: list[str], inputs: Path | None, time_layout: str, time_ste
         raise SpikeprofError("--model needs --inputs (a tensor saved with torch.save)")
     if time_steps is not None and time_steps < 1:
         raise SpikeprofError(f"--time-steps must be >= 1, got {time_steps}")
-    runs = [profile_user_model(spec, inputs, time_layout=time_layout, time_steps=time_steps)
+    runs = [profile_user_model(spec, inputs, time_layout=time_layout, time_steps=time_steps, seed=seed)
             for spec in models]
     names = [run.name for run in runs]
     repeated = sorted({n for n in names if names.count(n) > 1})
@@ -58,7 +59,7 @@ def check_user_options(checkpoints, models, inputs) -> None:
 
 
 def profile_user_models(models, inputs, time_layout, time_steps, out, energy_table, e_mac, e_ac,
-                         energy_model, formats) -> None:
+                        energy_model, formats, seed: int = 0) -> None:
     from spikeprof.errors import check_choice
     from spikeprof.profiler.energy import resolve_table
     from spikeprof.reporting.energy_models import parse_specs
@@ -75,9 +76,9 @@ def profile_user_models(models, inputs, time_layout, time_steps, out, energy_tab
         raise SpikeprofError("--model needs --out DIR (the report folder)")
     out = check_out_folder(out)
     check_unit_folder(out, REPORT_FILES)
-    runs = user_runs(models, inputs, time_layout, time_steps)
+    runs = user_runs(models, inputs, time_layout, time_steps, seed)
     run_info = {"models": list(models), "inputs": str(inputs), "time_layout": time_layout,
-                "time_steps": time_steps}
+                "time_steps": time_steps, "seed": seed}
     warn_nonfinite(runs)
     written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=specs)
     from spikeprof.cli.profile import print_summary  # the agents' console table, shared
@@ -113,10 +114,11 @@ def check_user_models(models, inputs, time_layout, time_steps, baseline, rtol, l
     from spikeprof.reporting.energy_models import parse_specs
     from spikeprof.reporting.user_models import parse_factory
 
-    wrong = [flag for flag, value in (("--episodes", episodes), ("--seed", seed), ("--env", env))
-             if value is not None]
+    wrong = [flag for flag, value in (("--episodes", episodes), ("--env", env)) if value is not None]
     if wrong:
         raise SpikeprofError(f"{', '.join(wrong)} do not apply to --model (it profiles its --inputs)")
+    if seed is not None and not write_baseline:
+        raise SpikeprofError("--seed only goes with --write-baseline; check uses the baseline's")
     for spec in models:
         parse_factory(spec)
     if write_baseline:
@@ -124,9 +126,10 @@ def check_user_models(models, inputs, time_layout, time_steps, baseline, rtol, l
             raise SpikeprofError(f"output folder does not exist: {baseline.expanduser().resolve().parent}")
         table = resolve_table(energy_table)
         specs = parse_specs(energy_model)
-        runs = user_runs(models, inputs, time_layout, time_steps)
+        seed = 0 if seed is None else seed
+        runs = user_runs(models, inputs, time_layout, time_steps, seed)
         refuse_nonfinite(runs, writing=True)
-        gate.write_baseline(baseline, runs, table, seed=None, episodes=None, env=None, energy_models=specs,
+        gate.write_baseline(baseline, runs, table, seed=seed, episodes=None, env=None, energy_models=specs,
                             subject="models")
         typer.echo(f"wrote baseline {baseline}: {len(runs)} models, per sample, energy models "
                    f"{', '.join(m.spec for m in specs)}")
@@ -138,7 +141,7 @@ def check_user_models(models, inputs, time_layout, time_steps, baseline, rtol, l
     if base.subject != "models":
         raise SpikeprofError(f"baseline {baseline} gates checkpoints' rollouts, not --model: "
                              "write one with --model ... --write-baseline")
-    runs = user_runs(models, inputs, time_layout, time_steps)
+    runs = user_runs(models, inputs, time_layout, time_steps, 0 if base.seed is None else base.seed)
     refuse_nonfinite(runs, writing=False)
     changes = gate.compare(base, runs, rtol, layer_rtol)
     if changes:

@@ -162,6 +162,8 @@ def read_baseline(path: Path) -> Baseline:
             raise bad("seed is not an integer")
         if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
             raise bad("episodes is not a positive integer")
+    elif seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
+        raise bad("seed is not an integer")
     sources = data.get("sources")
     if sources is not None and not isinstance(sources, dict):
         raise bad("sources is not an object")

@@ -175,18 +175,23 @@ def profile_user_model(
     time_layout: str = "time-major",
     time_steps: int | None = None,
     name: str | None = None,
+    seed: int = 0,
 ) -> ModelRun:
     """Load ``spec`` and ``inputs_path``, profile, return the ``ModelRun`` (named after the factory file
-    unless ``name`` is given)."""
+    unless ``name`` is given). torch's generator is seeded with ``seed`` before ``FACTORY()`` and again
+    before the profile, so a factory that initialises weights at random, or a model that draws (a
+    Poisson encoder, dropout), gives the same numbers on every run."""
     from spikeprof.errors import check_choice
 
     check_choice("time-layout", time_layout, INPUT_LAYOUTS)
     inputs = load_inputs(inputs_path)
+    torch.manual_seed(seed)
     model, run = load_factory(spec)
     file, factory = parse_factory(spec)
     name = name or (file.stem if factory in ("build", "model", "make_model") else f"{file.stem}-{factory}")
     source = {"model": str(spec), "inputs": str(inputs_path), "time_layout": time_layout,
-              "time_steps": time_steps}
+              "time_steps": time_steps, "seed": seed}
+    torch.manual_seed(seed)
     try:
         if run is None:
             result = profile_model(model, inputs, time_steps=time_steps, time_layout=time_layout)

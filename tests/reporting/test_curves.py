@@ -120,7 +120,7 @@ def test_a_bad_folder_among_good_ones_fails_before_any_profiling(trained, tmp_pa
 
 def test_out_whose_parent_is_missing_or_that_is_a_file_is_refused(trained, tmp_path) -> None:
     (tmp_path / "file").write_text("x")
-    for out, message in ((tmp_path / "no" / "out", "output folder's parent does not exist"),
+    for out, message in ((tmp_path / "file" / "out", "output folder's parent is a file"),
                          (tmp_path / "file", "--out is a file, not a folder")):
         result = runner.invoke(app, ["curves", str(trained[0]), "--out", str(out)])
         assert result.exit_code == 2 and message in result.output

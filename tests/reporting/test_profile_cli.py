@@ -209,8 +209,10 @@ def test_profile_bad_input_gives_one_line_and_exit_2(tmp_path, checkpoints, extr
 def test_profile_refuses_missing_checkpoint_and_missing_out_parent(tmp_path, checkpoints):
     missing = runner.invoke(app, ["profile", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "r")])
     assert missing.exit_code == 2 and "checkpoint not found" in missing.stderr
-    no_parent = runner.invoke(app, ["profile", str(checkpoints["ann"]), "--out", str(tmp_path / "a" / "b")])
-    assert no_parent.exit_code == 2 and "parent does not exist" in no_parent.stderr
+    (tmp_path / "file").write_text("x")
+    out = str(tmp_path / "file" / "b")
+    under_file = runner.invoke(app, ["profile", str(checkpoints["ann"]), "--out", out])
+    assert under_file.exit_code == 2 and "parent is a file" in under_file.stderr
 
 
 def test_shipped_gate_passes_on_a_shipped_model_and_fails_when_its_threshold_changes(tmp_path):

@@ -169,3 +169,20 @@ def test_testing_refuses_a_result_without_samples():
         net(torch.rand(2, 3))
     with pytest.raises(SpikeprofError, match="how many samples"):
         write_baseline(prof.result(), "unused.json")
+
+
+def test_a_newcomers_commands_work_in_a_fresh_folder(user_files, monkeypatch):
+    # A factory with random initialisation and no seed of its own: the CLI seeds torch, so the
+    # gate passes on the same command; --out runs/NAME is created with its parent.
+    (user_files / "unseeded.py").write_text(MODEL.format(scale=1.0).replace("    torch.manual_seed(0)\n", ""))
+    monkeypatch.chdir(user_files)
+    spec = "unseeded.py:build"
+    made = _cli("profile", "--model", spec, "--inputs", "x.pt", "--out", "runs/mynet")
+    assert made.exit_code == 0, made.output
+    assert (user_files / "runs" / "mynet" / "layers.csv").is_file()
+    wrote = _cli("check", "--model", spec, "--inputs", "x.pt", "--baseline", "b.json", "--write-baseline")
+    assert wrote.exit_code == 0, wrote.output
+    again = _cli("check", "--model", spec, "--inputs", "x.pt", "--baseline", "b.json")
+    assert again.exit_code == 0, again.output
+    other = _cli("check", "--model", spec, "--inputs", "x.pt", "--baseline", "b.json", "--seed", "3")
+    assert other.exit_code == 2 and "--seed only goes with --write-baseline" in other.output
