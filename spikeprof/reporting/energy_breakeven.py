@@ -143,7 +143,7 @@ def breakeven_rows(report: EnergyReport) -> list[dict[str, Any]]:
 
 def _model_rows(report: EnergyReport, run: RolloutProfile, model: EnergyModel) -> list[dict[str, Any]]:
     found = breakeven(run.result, num_steps=run.num_steps, estimators=[model.estimator], table=report.table,
-                      param_bytes=run.param_bytes, hardware=model.hardware)
+                      param_bytes=run.param_bytes, hardware=model.hardware, reuse=model.reuse)
     found = [row for row in found if row.dataflow == model.dataflow]
     if not found:
         return []
