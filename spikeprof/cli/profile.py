@@ -233,6 +233,8 @@ def print_summary(summary_json: Path) -> None:
     if not console.is_terminal:  # rich would wrap a pipe or log at 80 columns
         console = Console(width=110 + 24 * len(specs))
     console.print(table)
+    for line in summary.get("verdict", []):
+        typer.echo(f"verdict: {line}")
 
 
 _GATE, _MODEL, _WRITE = "The gate", "Your own model (instead of checkpoints)", "Writing a baseline"

@@ -201,6 +201,25 @@ TIMESTEP_COLUMNS = names(TIMESTEP)
 SUMMARY_COLUMNS = names(SUMMARY)
 ENERGY_COLUMNS = names(ENERGY)
 BREAKEVEN_COLUMNS = names(BREAKEVEN)
+
+# -- verdict.csv: one row per spiking model and estimator (the deployment it stands for) ------------
+
+VERDICT = (
+    Column("model", "the spiking model's name"),
+    Column("baseline", "the ANN it is compared with (the first ann variant profiled)"),
+    Column("scenario", "the estimator spec that prices both nets (spikeprof energy-models)"),
+    Column("snn_platform", "where the spiking net is priced"),
+    Column("ann_platform", "where the ANN is priced (same chip: the ANN charged on the spiking chip)"),
+    Column("weight_reuse", "memory estimators: how often weights are read (call, step, stationary)"),
+    Column("precision", "the compute table's precision (fp32, fp16, int32, int8 or a user table)"),
+    Column("ratio", "spiking energy / ANN energy per decision at the central constants"),
+    Column("ratio_low", "the ratio with every constant at the end that favours the spiking net"),
+    Column("ratio_high", "the ratio with every constant at the end that favours the ANN"),
+    Column("breakeven_density", "input spike density (0..1) at which the whole spiking net costs what the "
+                                "ANN does (breakeven.csv's (whole net) row); empty when none"),
+    Column("verdict", "wins (ratio_high < 1), loses (ratio_low > 1) or depends (the range straddles 1)"),
+)
+VERDICT_COLUMNS = names(VERDICT)
 #: What the gate watches: per layer, and per model (the baseline's "layers" and "global").
 LAYER_GATED = gated(LAYER)
 SUMMARY_GATED = gated(SUMMARY)

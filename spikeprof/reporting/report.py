@@ -38,6 +38,7 @@ from spikeprof.reporting.energy_tables import (
     notes_doc,
     summary_energy,
 )
+from spikeprof.reporting.energy_verdict import plot_verdict, sentences, verdict_rows
 from spikeprof.reporting.rollouts import RolloutProfile
 from spikeprof.reporting.tables import layer_rows, summary_rows, timestep_rows
 
@@ -109,7 +110,7 @@ def write_report(
 REPORT_FILES = frozenset({
     "layers.csv", "timesteps.csv", "summary.csv", "energy.csv", "breakeven.csv", "summary.json",
     "layers.json", "timesteps.json", "report.md", "density_per_layer.png", "density_over_time.png",
-    "energy_per_decision.png", "breakeven.png", "training_step.csv",
+    "energy_per_decision.png", "breakeven.png", "training_step.csv", "verdict.csv", "verdict.png",
 })
 
 
@@ -138,6 +139,9 @@ def _write_files(
     text("summary.csv", csv_text(summary, columns.names(columns.summary_table([m.spec for m in models]))))
     text("energy.csv", csv_text(energy_rows(report), columns.ENERGY_COLUMNS))
     text("breakeven.csv", csv_text(breakeven, columns.BREAKEVEN_COLUMNS))
+    verdict = verdict_rows(report, breakeven)
+    if verdict:
+        text("verdict.csv", csv_text(verdict, columns.VERDICT_COLUMNS))
     unclassified = {
         run.name: [{"layer": op.layer, "op": op.op, "calls": op.calls} for op in run.result.unclassified]
         for run in runs
@@ -152,16 +156,23 @@ def _write_files(
         "unclassified": unclassified,
         "nonfinite_layers": {run.name: list(run.result.nonfinite_layers) for run in runs
                              if run.result.nonfinite_layers},
+        "verdict": sentences(verdict),
     }
     text("summary.json", json_text(document))
     if "json" in formats:
         text("layers.json", json_text(layers))
         text("timesteps.json", json_text(steps))
-    text("report.md", markdown_report(summary, layers, table.name, markdown_energy(report, breakeven),
-                                      unit=report.unit))
+    energy_md = markdown_energy(report, breakeven)
+    if verdict:
+        energy_md = ("## Verdict\n\n" + "".join(f"- {line}\n" for line in sentences(verdict))
+                     + "\nRanges: every constant at its low / high end, each net on its own (conservative); "
+                     "`verdict.csv`, `verdict.png`.\n\n" + energy_md)
+    text("report.md", markdown_report(summary, layers, table.name, energy_md, unit=report.unit))
     for name, plot in _FIGURES:
         written.append(atomic_write(out / name, lambda handle, plot=plot: plot(handle, runs, table)))
     written += _energy_figures(out, report)
+    if verdict:
+        written.append(atomic_write(out / "verdict.png", lambda handle: plot_verdict(handle, verdict)))
     return written
 
 
