@@ -68,7 +68,8 @@ class CompactGroup(TyperGroup):
 app = typer.Typer(
     name="spikeprof",
     cls=CompactGroup,
-    help="Neuromorphic energy and sparsity profiler for spiking and conventional RL agents.",
+    help="Spikes, synaptic operations and energy of spiking and conventional PyTorch models (yours, "
+         "from any framework, and the paper's RL agents), reported and gated.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,

@@ -270,7 +270,8 @@ def check(
     energy_model: list[str] = typer.Option([], "--energy-model", help="The estimators it records. " +
                                            _ENERGY_HELP, show_default=False, rich_help_panel=_WRITE),
 ) -> None:
-    """CI gate: re-profile with the baseline's seed and episodes; exit 1 if a density or energy moved."""
+    """CI gate: re-profile checkpoints (the baseline's seed and episodes) or your own model (--model);
+    exit 1 if a density or energy moved."""
     import math
 
     with user_errors():
