@@ -213,11 +213,16 @@ VERDICT = (
     Column("weight_reuse", "memory estimators: how often weights are read (call, step, stationary)"),
     Column("precision", "the compute table's precision (fp32, fp16, int32, int8 or a user table)"),
     Column("ratio", "spiking energy / ANN energy per decision at the central constants"),
-    Column("ratio_low", "the ratio with every constant at the end that favours the spiking net"),
-    Column("ratio_high", "the ratio with every constant at the end that favours the ANN"),
+    Column("ratio_low", "the lowest ratio with each shared constant (memory levels, chip figures) at one "
+                        "value for both nets, over every corner of their ranges"),
+    Column("ratio_high", "the highest such ratio"),
+    Column("ratio_independent_low", "the ratio's low end with every constant free for each net on its own "
+                                    "(interval arithmetic: conservative)"),
+    Column("ratio_independent_high", "its high end"),
     Column("breakeven_density", "input spike density (0..1) at which the whole spiking net costs what the "
                                 "ANN does (breakeven.csv's (whole net) row); empty when none"),
-    Column("verdict", "wins (ratio_high < 1), loses (ratio_low > 1) or depends (the range straddles 1)"),
+    Column("verdict", "wins (ratio_high < 1), loses (ratio_low > 1) or depends (the shared-constant range "
+                      "straddles 1)"),
 )
 VERDICT_COLUMNS = names(VERDICT)
 #: What the gate watches: per layer, and per model (the baseline's "layers" and "global").

@@ -239,6 +239,31 @@ class EnergyReport:
         name = run if isinstance(run, str) else run.name
         return self.energies[(name, model if isinstance(model, str) else model.spec)]
 
+    def shared_ratio(self, run: RolloutProfile, model: EnergyModel) -> Range | None:
+        """``run`` / the reference ANN under ``model`` with each shared constant at one value for both
+        nets (``energy.shared``: memory levels and hardware figures at every corner); None as ``ratio``."""
+        from spikeprof.profiler.energy.hardware import get_profile
+        from spikeprof.profiler.energy.shared import shared_ratio
+
+        ref = self.reference
+        if ref is None:
+            return None
+        if run.name == ref.name:
+            return Range.exact(1.0)
+        estimator, hardware = model.estimator, model.hardware
+        if estimator.startswith("hardware:"):  # a built-in chip: its figures in the context, to pin
+            estimator, hardware = "hardware", get_profile(estimator.split(":", 1)[1])
+        plain = replace(model, estimator=estimator, hardware=hardware)
+
+        def total(snn_ctx, ann_ctx):
+            snn = estimate(estimator, run.result, context=snn_ctx).total * (1 / run.decisions)
+            ann = estimate(estimator, ref.result, context=ann_ctx).total * (1 / ref.decisions)
+            return snn, ann
+
+        if self.of(ref, model).total.low <= 0:
+            return None
+        return shared_ratio(context(run, plain, self.table), context(ref, plain, self.table), total)
+
     def ratio(self, run: RolloutProfile, model: EnergyModel) -> Range | None:
         """``run`` / the reference ANN under ``model`` (interval arithmetic, ``estimators.ratio``): low =
         run's low / ANN's high, high = run's high / ANN's low; exactly 1 for the reference itself; None

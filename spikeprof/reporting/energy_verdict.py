@@ -3,10 +3,12 @@ ANN, under which estimator (the deployment each one stands for), and does the an
 constants' ranges.
 
 A row per spiking model and selected estimator (``columns.VERDICT``): the ratio of its energy per
-decision to the reference ANN's, with the interval-arithmetic range (``EnergyReport.ratio``: every
-constant free to take either end for each net, a conservative bound), the whole net's break-even
-input spike density, and ``wins`` (the whole range below 1), ``loses`` (above 1) or ``depends``
-(it straddles 1). Only reports with an ANN and a spiking model have a verdict.
+decision to the reference ANN's, with its range when the constants both nets share take one value
+for both (``EnergyReport.shared_ratio``: every corner of the memory levels' and the chip's ranges;
+an estimator's internal constants stay independent) and the conservative interval-arithmetic range
+beside it (``EnergyReport.ratio``), the whole net's break-even input spike density, and ``wins``
+(the shared range below 1), ``loses`` (above 1) or ``depends`` (it straddles 1). Only reports with
+an ANN and a spiking model have a verdict.
 """
 
 from __future__ import annotations
@@ -54,18 +56,19 @@ def verdict_rows(report: EnergyReport, breakeven: Sequence[dict[str, Any]]) -> l
         if not run.result.neuron_layers:
             continue
         for model in report.models:
-            ratio = report.ratio(run, model)
-            if ratio is None:
+            ratio, shared = report.ratio(run, model), report.shared_ratio(run, model)
+            if ratio is None or shared is None:
                 continue
             snn, ann = platforms(model)
             d = whole.get((run.name, model.spec))
             rows.append({
                 "model": run.name, "baseline": ref.name, "scenario": model.spec, "snn_platform": snn,
                 "ann_platform": ann, "weight_reuse": model.reuse if model.estimator == "memory" else "",
-                "precision": report.table.name, "ratio": ratio.central, "ratio_low": ratio.low,
-                "ratio_high": ratio.high,
+                "precision": report.table.name, "ratio": shared.central, "ratio_low": shared.low,
+                "ratio_high": shared.high, "ratio_independent_low": ratio.low,
+                "ratio_independent_high": ratio.high,
                 "breakeven_density": d if d is not None and 0 < d <= 1 else None,
-                "verdict": verdict_of(ratio.low, ratio.high),
+                "verdict": verdict_of(shared.low, shared.high),
             })
     return rows
 
@@ -104,10 +107,12 @@ def plot_verdict(target: Target, rows: Sequence[dict[str, Any]]) -> None:
             if row is None:
                 continue
             colour = colours[row["verdict"]]
-            ax.plot([row["ratio_low"], row["ratio_high"]], [y, y], color=colour, lw=3, solid_capstyle="butt")
+            ax.plot([row["ratio_independent_low"], row["ratio_independent_high"]], [y, y], color=colour,
+                    lw=1, alpha=0.45, solid_capstyle="butt")
+            ax.plot([row["ratio_low"], row["ratio_high"]], [y, y], color=colour, lw=4, solid_capstyle="butt")
             ax.plot([row["ratio"]], [y], "o", color=colour, markeredgecolor="black", ms=5)
-            ax.text(row["ratio_high"] * 1.08, y, f"{row['ratio']:.3g}x {row['verdict']}", va="center",
-                    fontsize=7)
+            ax.text(max(row["ratio_high"], row["ratio_independent_high"]) * 1.08, y,
+                    f"{row['ratio']:.3g}x {row['verdict']}", va="center", fontsize=7)
             ticks.append(y)
             labels.append(f"{model}: {spec}")
             y -= 1
@@ -117,12 +122,12 @@ def plot_verdict(target: Target, rows: Sequence[dict[str, Any]]) -> None:
     ax.set_yticks(ticks, labels, fontsize=7)
     ax.set_xlabel("energy per decision, spiking net / ANN (x, log scale)\nleft of the 1x line: the spiking "
                   "net saves energy", fontsize=8)
-    lo = min(min(r["ratio_low"] for r in rows), 0.5)
-    hi = max(max(r["ratio_high"] for r in rows), 2.0)
+    lo = min(min(r["ratio_independent_low"] for r in rows), 0.5)
+    hi = max(max(r["ratio_independent_high"] for r in rows), 2.0)
     ax.set_xlim(lo / 1.5, hi * 3.0)
     ax.grid(axis="x", alpha=0.3, which="both")
-    ax.set_title("Verdict per estimator: bar = every constant at its low..high end (conservative), "
-                 "dot = central;\ngreen: saves energy whatever the constants, red: costs more whatever "
-                 "they are, amber: depends", fontsize=8)
+    ax.set_title("Verdict per estimator: thick bar = the shared constants (one value for both nets) over "
+                 "their ranges,\nthin = every constant free per net (conservative), dot = central; green: "
+                 "saves energy, red: costs more, amber: depends", fontsize=8)
     fig.tight_layout()
     save_png(fig, target)

@@ -165,7 +165,8 @@ def _write_files(
     energy_md = markdown_energy(report, breakeven)
     if verdict:
         energy_md = ("## Verdict\n\n" + "".join(f"- {line}\n" for line in sentences(verdict))
-                     + "\nRanges: every constant at its low / high end, each net on its own (conservative); "
+                     + "\nVerdicts use the shared-constant range (each constant one value for both nets, "
+                     "every corner); the conservative one, each net on its own, is beside it in "
                      "`verdict.csv`, `verdict.png`.\n\n" + energy_md)
     text("report.md", markdown_report(summary, layers, table.name, energy_md, unit=report.unit))
     for name, plot in _FIGURES:
