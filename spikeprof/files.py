@@ -4,6 +4,7 @@ written; plus the CSV and JSON text every table is written as."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -11,7 +12,7 @@ import math
 import os
 import stat
 import tempfile
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -100,14 +101,21 @@ def read_csv(path: str | os.PathLike) -> list[dict[str, str]]:
     A file that is not UTF-8 text or not CSV (binary bytes, a NUL, an unreadable file) is a one-line
     SpikeprofError naming it (a ``ValueError``, as UnicodeDecodeError was).
     """
-    from spikeprof.errors import SpikeprofError
-
     path = Path(path)
     if not path.exists():
         return []
+    with csv_errors(path), open(path, newline="", encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
+
+
+@contextlib.contextmanager
+def csv_errors(path: Path) -> Iterator[None]:
+    """Reading the CSV file ``path`` inside: bytes that are not UTF-8, a CSV error or an unreadable
+    file become one-line SpikeprofErrors naming it."""
+    from spikeprof.errors import SpikeprofError
+
     try:
-        with open(path, newline="", encoding="utf-8") as handle:
-            return list(csv.DictReader(handle))
+        yield
     except UnicodeDecodeError as exc:
         raise SpikeprofError(f"{path} is not a UTF-8 text CSV file (byte {exc.start}: "
                              f"{exc.reason})") from None

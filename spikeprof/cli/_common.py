@@ -12,6 +12,7 @@ import typer
 from spikeprof.errors import SpikeprofError
 
 EXIT_BAD_INPUT = 2
+EXIT_MOVED = 1  # ``check``: a watched value moved (or the gate could not run)
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> typer.Exit:
@@ -30,6 +31,16 @@ def user_errors() -> Iterator[None]:
     except KeyboardInterrupt:
         typer.echo("Interrupted.", err=True)
         sys.exit(130)
+
+
+def gate_moved(base, runs, rtol: float, layer_rtol: float | None) -> None:
+    """Compare ``runs`` with the baseline ``base``; print what moved and exit 1 if anything did."""
+    from spikeprof.reporting import baseline as gate
+
+    changes = gate.compare(base, runs, rtol, layer_rtol)
+    if changes:
+        typer.echo(gate.format_changes(changes, rtol, layer_rtol))
+        raise typer.Exit(EXIT_MOVED)
 
 
 def check_out_file(path: Path) -> Path:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from spikeprof.cli._common import check_out_folder, fail, user_errors
+from spikeprof.cli._common import EXIT_MOVED, check_out_folder, fail, gate_moved, user_errors
 from spikeprof.cli.user_model import (
     INPUTS_HELP,
     LAYOUT_HELP,
@@ -24,8 +24,6 @@ from spikeprof.cli.user_model import (
 )
 from spikeprof.errors import SpikeprofError
 from spikeprof.files import check_unit_folder
-
-EXIT_MOVED = 1
 
 
 def register(app: typer.Typer) -> None:
@@ -324,16 +322,13 @@ def check(
                 f"{', '.join(given)} only go with --write-baseline; check uses the baseline's"
             )
         base = gate.read_baseline(baseline)
-        runs = _run_gate_profiles(checkpoints, base.env, base.episodes, base.seed, device)
-        if base.subject != "rollouts":
+        if base.subject != "rollouts":  # before any rollout
             raise SpikeprofError(
                 f"baseline {baseline} gates users' models: check it with --model and --inputs"
             )
+        runs = _run_gate_profiles(checkpoints, base.env, base.episodes, base.seed, device)
         refuse_nonfinite(runs, writing=False)
-        changes = gate.compare(base, runs, rtol, layer_rtol)
-        if changes:
-            typer.echo(gate.format_changes(changes, rtol, layer_rtol))
-            raise typer.Exit(EXIT_MOVED)
+        gate_moved(base, runs, rtol, layer_rtol)
         watched = sum(len(base.models[run.name]["layers"]) for run in runs)
         specs = ", ".join(model.spec for model in base.energy_models)
         energies = (f", energy models {specs}" if specs else " (this baseline records no energy "

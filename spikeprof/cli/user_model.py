@@ -11,11 +11,9 @@ from pathlib import Path
 
 import typer
 
-from spikeprof.cli._common import check_out_folder, fail
+from spikeprof.cli._common import EXIT_MOVED, check_out_folder, fail, gate_moved
 from spikeprof.errors import SpikeprofError
 from spikeprof.files import check_unit_folder
-
-EXIT_MOVED = 1
 
 MODEL_HELP = (
     "Your own model instead of checkpoints: FILE.py:FACTORY, where FACTORY() returns an nn.Module "
@@ -143,9 +141,6 @@ def check_user_models(models, inputs, time_layout, time_steps, baseline, rtol, l
                              "write one with --model ... --write-baseline")
     runs = user_runs(models, inputs, time_layout, time_steps, 0 if base.seed is None else base.seed)
     refuse_nonfinite(runs, writing=False)
-    changes = gate.compare(base, runs, rtol, layer_rtol)
-    if changes:
-        typer.echo(gate.format_changes(changes, rtol, layer_rtol))
-        raise typer.Exit(EXIT_MOVED)
+    gate_moved(base, runs, rtol, layer_rtol)
     watched = sum(len(base.models[run.name]["layers"]) for run in runs)
     typer.echo(f"OK: {len(runs)} models, {watched} layers within rtol {rtol:g} of {baseline}")

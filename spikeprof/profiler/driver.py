@@ -86,6 +86,11 @@ def _check_batch(x: torch.Tensor, layout: str, time_steps: int | None) -> tuple[
     return t, b
 
 
+def count_samples(inputs: Any, time_layout: str, time_steps: int | None = None) -> int:
+    """The samples ``inputs`` hold (sum of B over its batches), checked as ``profile_model`` checks them."""
+    return sum(_check_batch(x, time_layout, time_steps)[1] for x in _batches(inputs))
+
+
 def _step_inputs(x: torch.Tensor, layout: str, steps: int) -> list[torch.Tensor]:
     if layout == "static":
         return [x] * steps

@@ -29,7 +29,6 @@ so V * spk is a select, not a product) and no row of its own: only the add into 
 from __future__ import annotations
 
 import warnings
-from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -40,16 +39,6 @@ from spikeprof.profiler.frameworks import SPIKE_KINDS, THRESHOLD_COSTS, NeuronOv
 from spikeprof.profiler.rules import NEURON
 
 __all__ = ["SPIKE_KINDS", "NeuronRecorder", "NeuronSpec", "find_neurons", "spike_kind"]
-
-RESET_ADDS_PER_SPIKE = 1  # spikeprof's and snnTorch's subtractive reset (``NeuronModel.reset_adds``)
-
-
-class MembraneCost(NamedTuple):
-    """(adds, mults) of one membrane update per neuron and time step, thresholds and resets excluded."""
-
-    adds: int
-    mults: int
-
 
 def spike_kind(module: nn.Module, neurons: NeuronOverride | None = None) -> str | None:
     """``"binary"``, ``"ternary"`` or ``"count"`` for a spiking neuron, None for any other module."""
@@ -100,9 +89,11 @@ class NeuronRecorder:
     def __init__(self, neurons: dict[int, NeuronSpec], modules: list[nn.Module], names: list[str],
                  counters, log, layout: frameworks.Layout | None = None):
         self.names, self.counters, self.log = names, counters, log
-        self.specs = neurons
+        self.kinds = {i: spec.kind for i, spec in neurons.items()}
         self.cost = {i: membrane_update_cost(spec) for i, spec in neurons.items()}
-        self.layouts = {i: layout or spec.layout for i, spec in neurons.items()}
+        # None: the steps_per_call protocol, read inline in ``record`` (the common case, no call).
+        chosen = {i: layout or spec.layout for i, spec in neurons.items()}
+        self.layouts = {i: None if fn is frameworks.steps_per_call else fn for i, fn in chosen.items()}
         self.steps = dict.fromkeys(neurons, 0)  # time steps run, per neuron
         self.warned: set[int] = set()
 
@@ -136,7 +127,7 @@ class NeuronRecorder:
                     "[B, T, ...]"
                 )
             spk = blocks
-        kind = self.specs[index].kind
+        kind = self.kinds[index]
         t = self.log.next_step(index, steps)
         seen = self.counters.add_spikes(index, t, spk, steps)
         if seen is not None and kind != "count" and index not in self.warned and (

@@ -52,6 +52,11 @@ def is_spike_tensor(x: torch.Tensor) -> bool:
     counted = nonzero.count(x, None)
     if counted is not None:
         return counted[0].item() == 0
+    return _spike_by_torch(x)
+
+
+def _spike_by_torch(x: torch.Tensor) -> bool:
+    """``is_spike_tensor`` in PyTorch (any dtype, device, layout; NaN and inf: False)."""
     a = x.abs()
     return bool(((a == 0) | (a == a.max())).all())
 
@@ -73,7 +78,7 @@ class OperandClassifier:
                 continue
             if x.is_floating_point() and not bool(torch.isfinite(x).all()):
                 self.nonfinite.add(ptr)
-            self._param_spike[ptr] = is_spike_tensor(x)
+            self._param_spike[ptr] = x.dtype == torch.bool or x.numel() == 0 or _spike_by_torch(x)
 
     def param_spike(self, x: torch.Tensor) -> bool | None:
         """True/False for a parameter (or a view of one), None for any other tensor."""

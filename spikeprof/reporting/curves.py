@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from spikeprof.errors import SpikeprofError, check_positive, check_seed
-from spikeprof.files import atomic_write, atomic_write_text, csv_text, read_json
+from spikeprof.files import atomic_write, atomic_write_text, csv_errors, csv_text, read_json
 from spikeprof.reporting.figures import Target, new_figure, save_png
 
 CURVE_COLUMNS = ("run", "variant", "step", "return_mean", "return_std", "crash_per_episode", "crash_per_step",
@@ -99,15 +99,8 @@ def read_run(folder: Path) -> RunCurves:
 def _read_evals(path: Path) -> dict[int, dict[str, float]]:
     """eval.csv's rows by step; a file that is not UTF-8 CSV text, lacks a column or holds a
     non-number is a SpikeprofError naming it."""
-    try:
+    with csv_errors(path):
         return _parse_evals(path)
-    except UnicodeDecodeError as exc:
-        raise SpikeprofError(f"{path} is not a UTF-8 text CSV file (byte {exc.start}: "
-                             f"{exc.reason})") from None
-    except csv.Error as exc:
-        raise SpikeprofError(f"{path} is not a readable CSV file: {exc}") from None
-    except OSError as exc:
-        raise SpikeprofError(f"cannot read {path}: {exc.strerror or exc}") from None
 
 
 def _parse_evals(path: Path) -> dict[int, dict[str, float]]:

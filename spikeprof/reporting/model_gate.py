@@ -30,17 +30,13 @@ __all__ = ["assert_within_baseline", "write_baseline"]
 
 
 def _runs(result: ProfileResult, name: str | None):
-    from spikeprof.reporting.user_models import ModelRun
+    from spikeprof.reporting.user_models import model_run
 
     if not isinstance(result, ProfileResult):
         raise SpikeprofError(
             f"expected a ProfileResult (spikeprof.profile_model), got {type(result).__name__}"
         )
-    if not result.samples:
-        raise SpikeprofError("the result does not say how many samples it saw: profile the model with "
-                             "spikeprof.profile_model")
-    return [ModelRun(name=name or result.model, variant="snn" if result.neuron_layers else "ann",
-                     result=result, num_steps=max(result.time_steps, 1))]
+    return [model_run(name or result.model, None, result)]
 
 
 def _check_finite(result: ProfileResult) -> None:

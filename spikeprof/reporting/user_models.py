@@ -27,7 +27,7 @@ from torch import nn
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.profiler import ProfileResult, profile, profile_model
-from spikeprof.profiler.driver import INPUT_LAYOUTS, _batches, _check_batch
+from spikeprof.profiler.driver import INPUT_LAYOUTS, count_samples
 from spikeprof.profiler.energy.models import parameter_bytes
 
 _NO_EPISODES = {"return_mean": None, "crash_per_episode": None, "speed_mean": None}
@@ -61,9 +61,10 @@ class ModelRun:
 
 
 def model_run(
-    name: str, model: nn.Module, result: ProfileResult, source: dict[str, Any] | None = None
+    name: str, model: nn.Module | None, result: ProfileResult, source: dict[str, Any] | None = None
 ) -> ModelRun:
-    """A ``ModelRun`` of ``result`` (``samples`` must be known: ``profile_model`` sets it)."""
+    """A ``ModelRun`` of ``result`` (``samples`` must be known: ``profile_model`` sets it); ``model``
+    places its weights for the memory estimators (None: unknown, their upper bound)."""
     if not result.samples:
         raise SpikeprofError(f"model {name!r}: the result does not say how many samples it saw "
                              "(profile it with spikeprof.profile_model)")
@@ -73,7 +74,7 @@ def model_run(
         result=result,
         num_steps=max(result.time_steps, 1),
         source=dict(source or {}),
-        param_bytes=parameter_bytes(model),
+        param_bytes=parameter_bytes(model) if model is not None else None,
     )
 
 
@@ -164,10 +165,6 @@ def load_inputs(path: Path) -> Any:
     return data
 
 
-def _samples(inputs: Any, time_layout: str, time_steps: int | None) -> int:
-    return sum(_check_batch(x, time_layout, time_steps)[1] for x in _batches(inputs))
-
-
 def profile_user_model(
     spec: str,
     inputs_path: Path,
@@ -196,7 +193,7 @@ def profile_user_model(
         if run is None:
             result = profile_model(model, inputs, time_steps=time_steps, time_layout=time_layout)
         else:
-            samples = _samples(inputs, time_layout, time_steps)
+            samples = count_samples(inputs, time_layout, time_steps)
             params = inspect.signature(run).parameters
             with torch.no_grad(), profile(model, sequence="manual") as prof:
                 if len(params) >= 3:

@@ -73,6 +73,11 @@ def words_per_access(nbytes: float, accesses: float) -> int:
     return max(math.ceil(round(nbytes / accesses, 6) / WORD_BYTES), 1)
 
 
+def word_accesses(nbytes: float, accesses: float) -> float:
+    """64-bit word accesses of ``accesses`` random accesses of ``nbytes`` in all."""
+    return accesses * words_per_access(nbytes, accesses)
+
+
 class WeightTraffic(NamedTuple):
     """A layer's weight-side bytes under one dataflow and policy: ``stream`` bytes (priced per byte)
     and ``reads`` random accesses of ``read_bytes`` bytes in all (the event rule's reads per AC)."""
@@ -84,7 +89,7 @@ class WeightTraffic(NamedTuple):
     @property
     def read_words(self) -> float:
         """64-bit word accesses of the random reads."""
-        return self.reads * words_per_access(self.read_bytes, self.reads)
+        return word_accesses(self.read_bytes, self.reads)
 
 
 def weight_traffic(layer: LayerProfile, dataflow: str, reuse: str) -> WeightTraffic:
@@ -119,7 +124,8 @@ class AccumulatorTraffic(NamedTuple):
 
     @property
     def words(self) -> float:
-        return self.accesses * words_per_access(self.nbytes, self.accesses)
+        """64-bit word accesses of the read-modify-writes."""
+        return word_accesses(self.nbytes, self.accesses)
 
 
 def accumulator_traffic(layer: LayerProfile) -> AccumulatorTraffic:
