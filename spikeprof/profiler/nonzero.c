@@ -1,40 +1,27 @@
 #include <stdint.h>
 #include <stdlib.h>
 
-/* 1 if the magnitude bits a are not an integer: 0 < |x| < 1 (biased exponent below 127), or set bits
-   below the binary point (exponent 127..149: the low 150 - e mantissa bits). */
-static inline uint32_t fraction_bits(uint32_t a)
-{
-    uint32_t e = a >> 23;
-    uint32_t small = (a != 0u) & (e < 127u);
-    uint32_t sh = (e >= 127u && e < 150u) ? 150u - e : 0u;
-    return small | ((a & ((1u << sh) - 1u)) != 0u);
-}
-
 /* One contiguous run of n magnitudes: its non-zeros; the largest magnitude, and the smallest
-   non-zero one less 1 (a zero wraps to the largest value, so a plain min skips it); whether one
-   is not an integer (frac_io). */
-static uint32_t run_stats(const uint32_t *u, long n, uint32_t *mx_io, uint32_t *mn1_io,
-                          uint32_t *frac_io)
+   non-zero one less 1 (a zero wraps to the largest value, so a plain min skips it). */
+static uint32_t run_stats(const uint32_t *u, long n, uint32_t *mx_io, uint32_t *mn1_io)
 {
-    uint32_t mx = *mx_io, mn1 = *mn1_io, c = 0, frac = *frac_io;
+    uint32_t mx = *mx_io, mn1 = *mn1_io, c = 0;
     for (long k = 0; k < n; k++) {
         uint32_t a = u[k] & 0x7fffffffu;
         c += a != 0;
         mx = a > mx ? a : mx;
         uint32_t v = a - 1u;
         mn1 = v < mn1 ? v : mn1;
-        frac |= fraction_bits(a);
     }
-    *mx_io = mx; *mn1_io = mn1; *frac_io = frac;
+    *mx_io = mx; *mn1_io = mn1;
     return c;
 }
 
 /* Non-zeros per column of a [q][r] block into cnt[r]; magnitudes as run_stats. */
 static void column_stats(const uint32_t *u, long q, long r, uint32_t *cnt, uint32_t *mx_io,
-                         uint32_t *mn1_io, uint32_t *frac_io)
+                         uint32_t *mn1_io)
 {
-    uint32_t mx = *mx_io, mn1 = *mn1_io, frac = *frac_io;
+    uint32_t mx = *mx_io, mn1 = *mn1_io;
     for (long k = 0; k < q; k++) {
         const uint32_t *row = u + k * r;
         for (long j = 0; j < r; j++) {
@@ -43,35 +30,49 @@ static void column_stats(const uint32_t *u, long q, long r, uint32_t *cnt, uint3
             mx = a > mx ? a : mx;
             uint32_t v = a - 1u;
             mn1 = v < mn1 ? v : mn1;
-            frac |= fraction_bits(a);
         }
     }
-    *mx_io = mx; *mn1_io = mn1; *frac_io = frac;
+    *mx_io = mx; *mn1_io = mn1;
 }
 
 /* x: float32 [p][q][r], contiguous, fewer than 2^31 elements. out[1 + i*r + j] = non-zeros of
-   x[i][:][j]; out[0] = 1 if the non-zero magnitudes differ, else 0. Returns 0; 1 when the
-   magnitudes differ and all are integers (a count tensor); -1 if x holds an infinity or a NaN (out
-   is then meaningless), -2 if out of memory. */
+   x[i][:][j]; out[0] = 1 if the non-zero magnitudes differ, else 0. Returns 0; -1 if x holds an
+   infinity or a NaN (out is then meaningless), -2 if out of memory. */
 int count_nonzero(const float *x, long p, long q, long r, double *out)
 {
     const uint32_t *u = (const uint32_t *)x;
-    uint32_t mx = 0, mn1 = 0xffffffffu, frac = 0;
+    uint32_t mx = 0, mn1 = 0xffffffffu;
     uint32_t *cnt = NULL;
     if (r > 1 && !(cnt = malloc(r * sizeof(uint32_t)))) return -2;
     for (long i = 0; i < p; i++) {
         if (r == 1) {
-            out[1 + i] = (double)run_stats(u + i * q, q, &mx, &mn1, &frac);
+            out[1 + i] = (double)run_stats(u + i * q, q, &mx, &mn1);
         } else {
             for (long j = 0; j < r; j++) cnt[j] = 0;
-            column_stats(u + i * q * r, q, r, cnt, &mx, &mn1, &frac);
+            column_stats(u + i * q * r, q, r, cnt, &mx, &mn1);
             for (long j = 0; j < r; j++) out[1 + i * r + j] = (double)cnt[j];
         }
     }
     free(cnt);
     if (mx >= 0x7f800000u) return -1;
     out[0] = (mx != 0 && mn1 + 1u != mx) ? 1.0 : 0.0;
-    return (out[0] != 0.0 && !frac) ? 1 : 0;
+    return 0;
+}
+
+/* 1 if every magnitude of x (n floats, finite: count_nonzero ran first) is an integer, else 0: the
+   count test of an operand that is not a spike tensor (sinabs' multi-spikes, sum-pooled spikes). Its
+   own pass, run only where counts are asked for, so the spike test above keeps its vector loop. */
+int all_integer(const float *x, long n)
+{
+    const float big = 8388608.0f;  /* 2^23: from here on every float is an integer */
+    int fractional = 0;
+    for (long k = 0; k < n; k++) {
+        float v = __builtin_fabsf(x[k]);
+        /* below 2^23, v + 2^23 rounds to an integer: subtracting 2^23 gives v back iff v is one
+           (exact IEEE arithmetic, no contraction: cbuild's -ffp-contract=off) */
+        fractional |= (v < big) & ((v + big) - big != v);
+    }
+    return !fractional;
 }
 
 /* Spikes of a neuron call, x: float32 [steps][n], contiguous, n < 2^31: per step the non-zeros

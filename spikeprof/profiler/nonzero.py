@@ -16,6 +16,11 @@ Anything else (other dtypes, devices, strides; a NaN or an infinity, whose spike
 path decides; more than 2^31 elements; no C compiler; ``SPIKEPROF_NATIVE=0``) returns None: the
 caller takes the PyTorch path.
 
+``count_flagged(x, dims, integers=True)`` also says whether a non-spike operand holds only integer
+magnitudes (a count tensor: ``synaptic``'s count rule), in a second read (``all_integer``) made only
+when asked and only for an operand that failed the spike test, so the first read stays one
+vectorised pass.
+
 ``spike_counts(spikes, steps)`` counts a neuron call's outputs as ``counters`` folds them (non-zeros,
 and the negative ones, per step) when it records the call, so the output need not be held.
 
@@ -44,7 +49,8 @@ def _declare(lib: ctypes.CDLL) -> None:
     n, p = ctypes.c_long, ctypes.c_void_p
     lib.count_nonzero.argtypes = [p, n, n, n, p]
     lib.count_signs.argtypes = [p, n, n, p, p]
-    for kernel in (lib.count_nonzero, lib.count_signs):
+    lib.all_integer.argtypes = [p, n]
+    for kernel in (lib.count_nonzero, lib.count_signs, lib.all_integer):
         kernel.restype = ctypes.c_int
 
 
@@ -69,9 +75,11 @@ def count(x: torch.Tensor, dims: tuple[int, ...] | None) -> torch.Tensor | None:
     return None if counted is None else counted[0]
 
 
-def count_flagged(x: torch.Tensor, dims: tuple[int, ...] | None) -> tuple[torch.Tensor, bool] | None:
-    """``count(x, dims)`` and whether ``x`` is a count tensor: not a spike tensor, every magnitude an
-    integer (sinabs' multi-spikes, sum-pooled spikes)."""
+def count_flagged(
+    x: torch.Tensor, dims: tuple[int, ...] | None, integers: bool = False
+) -> tuple[torch.Tensor, bool] | None:
+    """``count(x, dims)`` and, with ``integers``, whether ``x`` is a count tensor: not a spike tensor,
+    every magnitude an integer (sinabs' multi-spikes, sum-pooled spikes; a second read, only then)."""
     if x.dtype is not _float32 or not x.is_cpu or not x.is_contiguous():
         return None
     n = x.numel()
@@ -89,10 +97,10 @@ def count_flagged(x: torch.Tensor, dims: tuple[int, ...] | None) -> tuple[torch.
             return None
         p, q, r = prod(shape[:first]), prod(shape[first:last]), prod(shape[last:])
     out = torch.empty(1 + p * r, dtype=torch.float64)
-    code = kernel(x.data_ptr(), p, q, r, out.data_ptr())
-    if code < 0:
+    if kernel(x.data_ptr(), p, q, r, out.data_ptr()) != 0:
         return None
-    return out, code == 1
+    integer = integers and out[0].item() != 0 and _library().all_integer(x.data_ptr(), n) == 1
+    return out, integer
 
 
 def spike_counts(spikes: torch.Tensor, steps: int) -> tuple[list[int], list[int], bool] | None:

@@ -129,7 +129,7 @@ def _side(x: torch.Tensor | None, classifier: OperandClassifier, dims: tuple[int
     ``counts``: a count tensor (integer magnitudes, not one magnitude) read natively is recorded as
     ``[non-zeros, |x| summed over dims...]`` ("count"): its events are its values."""
     if hot and x is not None and classifier.param_spike(x) is None:
-        counted = nonzero.count_flagged(x, dims)
+        counted = nonzero.count_flagged(x, dims, counts)
         if counted is not None:
             out, integer = counted
             if integer and counts:

@@ -108,7 +108,7 @@ def test_profiles_with_and_without_the_kernel_are_equal(monkeypatch):
     results = []
     for native in (True, False):
         if not native:
-            monkeypatch.setattr(nonzero, "count_flagged", lambda x, dims: None)
+            monkeypatch.setattr(nonzero, "count_flagged", lambda x, dims, integers=False: None)
         forms = []
         side = synaptic._side
 
@@ -189,3 +189,15 @@ def test_neuron_counts_with_and_without_the_kernel_are_equal(monkeypatch):
     assert with_kernel.layers == without.layers  # the per-step counts included (``LayerProfile.steps``)
     steps = with_kernel.layer("lif").steps
     assert len(steps) == 4 and sum(step.spikes_pos for step in steps) > 0
+
+
+def test_the_integer_test_agrees_with_torch_at_the_edges():
+    values = torch.tensor([0.0, -0.0, 1.0, -3.0, 0.5, 2.0**22 + 0.5, 2.0**23 - 1, 2.0**23, 2.0**23 + 2,
+                           1e30, 1e-30, 7.0])
+    for k in range(len(values)):
+        x = torch.cat([torch.tensor([2.0, 0.0]), values[k:k + 1]])  # never one magnitude with 2 and 0
+        counted = nonzero.count_flagged(x, None, integers=True)
+        expected = bool((x.abs() - x.abs().floor() == 0).all())
+        if counted is not None and counted[0][0] != 0:  # not a spike tensor: the count test applies
+            assert counted[1] == expected, float(values[k])
+    assert nonzero.count_flagged(torch.tensor([2.0, 3.0]), None)[1] is False  # not asked: not read

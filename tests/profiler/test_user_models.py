@@ -113,7 +113,7 @@ class Net(nn.Module):
 @pytest.mark.parametrize("native", [True, False], ids=["C", "torch"])
 def test_count_valued_inputs_are_charged_value_times_fan_out_on_both_paths(monkeypatch, native):
     if not native:
-        monkeypatch.setattr(nonzero, "count_flagged", lambda x, dims: None)
+        monkeypatch.setattr(nonzero, "count_flagged", lambda x, dims, integers=False: None)
     torch.manual_seed(0)
     fc = nn.Linear(6, 5)
     conv = nn.Conv2d(2, 3, 3, padding=1, stride=2)
