@@ -242,7 +242,6 @@ class EnergyReport:
     def shared_ratio(self, run: RolloutProfile, model: EnergyModel) -> Range | None:
         """``run`` / the reference ANN under ``model`` with each shared constant at one value for both
         nets (``energy.shared``: memory levels and hardware figures at every corner); None as ``ratio``."""
-        from spikeprof.profiler.energy.hardware import get_profile
         from spikeprof.profiler.energy.shared import shared_ratio
 
         ref = self.reference
@@ -250,19 +249,17 @@ class EnergyReport:
             return None
         if run.name == ref.name:
             return Range.exact(1.0)
-        estimator, hardware = model.estimator, model.hardware
-        if estimator.startswith("hardware:"):  # a built-in chip: its figures in the context, to pin
-            estimator, hardware = "hardware", get_profile(estimator.split(":", 1)[1])
-        plain = replace(model, estimator=estimator, hardware=hardware)
+        # A built-in chip's figures go into the contexts, where they can be pinned.
+        chip = replace(model, hardware=model.hardware or model.info.profile)
 
         def total(snn_ctx, ann_ctx):
-            snn = estimate(estimator, run.result, context=snn_ctx).total * (1 / run.decisions)
-            ann = estimate(estimator, ref.result, context=ann_ctx).total * (1 / ref.decisions)
+            snn = estimate(model.estimator, run.result, context=snn_ctx).total * (1 / run.decisions)
+            ann = estimate(model.estimator, ref.result, context=ann_ctx).total * (1 / ref.decisions)
             return snn, ann
 
         if self.of(ref, model).total.low <= 0:
             return None
-        return shared_ratio(context(run, plain, self.table), context(ref, plain, self.table), total)
+        return shared_ratio(context(run, chip, self.table), context(ref, chip, self.table), total)
 
     def ratio(self, run: RolloutProfile, model: EnergyModel) -> Range | None:
         """``run`` / the reference ANN under ``model`` (interval arithmetic, ``estimators.ratio``): low =

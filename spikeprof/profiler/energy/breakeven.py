@@ -107,11 +107,7 @@ def ann_counterpart(layer: LayerProfile, num_steps: int) -> LayerProfile:
 def _routing(info: EstimatorInfo, layer: LayerProfile, ctx: Context, events: float) -> Range:
     name = info.name
     if name.startswith("hardware"):
-        profile = ctx.hardware
-        if name.startswith("hardware:"):
-            from spikeprof.profiler.energy.hardware import PROFILES
-
-            profile = PROFILES[name.removeprefix("hardware:")]
+        profile = ctx.hardware or info.profile
         routed = profile.spike_routed if profile is not None else None
         return routed * events if routed is not None else Range.exact(0.0)
     if name == "memory" and ctx.dataflow == "event":  # one word access per routed spike (``reuse``)

@@ -103,11 +103,14 @@ class EstimatorInfo:
     sources: str
     needs_dataflow: bool = False
     uses_reuse: bool = False  # the weight-reuse policy applies (``reuse``)
+    profile: HardwareProfile | None = None  # a built-in chip's figures (``hardware:NAME``)
 
 
 def _hardware(profile: HardwareProfile) -> LayerModel:
+    """A built-in chip: its own figures, unless the context carries that chip's figures (pinned ones:
+    ``energy.shared``)."""
     def layer_model(layer, ctx):  # noqa: ANN001, ANN202 - the LayerModel signature
-        return models.hardware_layer(layer, ctx, profile)
+        return models.hardware_layer(layer, ctx, ctx.hardware or profile)
     return layer_model
 
 
@@ -169,7 +172,7 @@ for _name in PROFILES:
     _profile = PROFILES[_name]
     ESTIMATORS[f"hardware:{_name}"] = EstimatorInfo(
         f"hardware:{_name}", _hardware(_profile), HW_INCLUDES, f"{HW_EXCLUDES}; {_profile.excludes}",
-        _profile.source)
+        _profile.source, profile=_profile)
 HARDWARE = EstimatorInfo("hardware", models.hardware_layer, HW_INCLUDES, HW_EXCLUDES, "the given profile")
 ALIASES = {"paper:global": "paper"}  # another name of a registered estimator
 
