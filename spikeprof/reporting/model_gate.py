@@ -6,6 +6,7 @@ Three lines in a pytest test::
     from spikeprof.testing import assert_within_baseline
 
     def test_my_snn_stays_sparse():
+        torch.manual_seed(0)  # the seed `check --write-baseline` builds with
         assert_within_baseline(profile_model(build(), torch.load("x.pt")), "tests/my_snn.baseline.json")
 
 Write (or refresh) the baseline once with ``write_baseline(result, path)``, or with
