@@ -104,6 +104,11 @@ def _profile_all(loaded, episodes: int, seed: int, device: str, progress: bool, 
     return runs
 
 
+_DEPLOYMENT_HELP = ("Deployment scenarios of verdict.csv NAME[,NAME] or FILE.json (repeatable), as "
+                    "`spikeprof energy-models` lists them: e.g. loihi/accel-int8, "
+                    "accel-event/accel-dense-fp32; default: every built-in one; none: no scenario.")
+
+
 def profile(
     checkpoints: list[Path] = typer.Argument(None, help="Checkpoints (.pt) to profile and compare.",
                                              show_default=False),
@@ -126,6 +131,7 @@ def profile(
     e_mac: float | None = typer.Option(None, "--e-mac", help="User table: pJ per MAC (with --e-ac)."),
     e_ac: float | None = typer.Option(None, "--e-ac", help="User table: pJ per accumulate (with --e-mac)."),
     energy_model: list[str] = typer.Option([], "--energy-model", help=_ENERGY_HELP),
+    deployment: list[str] = typer.Option([], "--deployment", help=_DEPLOYMENT_HELP, show_default=False),
     formats: list[str] = typer.Option(
         [], "--format", help="Extra outputs (repeatable): json adds layers.json and timesteps.json (the "
                              "CSVs' rows as JSON); md: report.md, which every report has anyway."),
@@ -140,15 +146,17 @@ def profile(
     ),
 ) -> None:
     """Profile checkpoints over greedy rollouts, or your own model (--model) on its inputs: layers.csv,
-    timesteps.csv, summary.csv/json, energy.csv, breakeven.csv, report.md and PNGs."""
+    timesteps.csv, summary.csv/json, energy.csv, breakeven.csv, verdict.csv (with an ANN), report.md
+    and PNGs."""
     checkpoints = checkpoints or []
     with user_errors():
         check_user_options(checkpoints, model, inputs)
         if model:
             return profile_user_models(model, inputs, time_layout, time_steps, out, energy_table, e_mac,
-                                       e_ac, energy_model, formats, seed)
+                                       e_ac, energy_model, formats, seed, deployment)
         from spikeprof.errors import check_choice, check_positive, check_seed
         from spikeprof.profiler.energy import resolve_table
+        from spikeprof.profiler.energy.scenarios import select_scenarios
         from spikeprof.reporting.energy_models import parse_specs
         from spikeprof.reporting.report import FORMATS, REPORT_FILES, write_report
 
@@ -161,6 +169,7 @@ def profile(
         _check_device(device)
         table = resolve_table(energy_table, e_mac, e_ac)
         models = parse_specs(energy_model)
+        scenarios = select_scenarios(deployment)
         if out is None:
             extra = f"-and-{len(checkpoints) - 1}-more" if len(checkpoints) > 1 else ""
             out = Path("runs") / f"{checkpoints[0].stem}{extra}"
@@ -176,7 +185,8 @@ def profile(
             "checkpoints": [str(p) for p in checkpoints],
         }
         warn_nonfinite(runs)
-        written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=models)
+        written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=models,
+                               scenarios=scenarios)
         print_summary(out / "summary.json")
         if training_step:
             from spikeprof.cli.training_step import profile_training_steps

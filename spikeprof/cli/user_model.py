@@ -57,9 +57,10 @@ def check_user_options(checkpoints, models, inputs) -> None:
 
 
 def profile_user_models(models, inputs, time_layout, time_steps, out, energy_table, e_mac, e_ac,
-                        energy_model, formats, seed: int = 0) -> None:
+                        energy_model, formats, seed: int = 0, deployment=()) -> None:
     from spikeprof.errors import check_choice
     from spikeprof.profiler.energy import resolve_table
+    from spikeprof.profiler.energy.scenarios import select_scenarios
     from spikeprof.reporting.energy_models import parse_specs
     from spikeprof.reporting.report import FORMATS, REPORT_FILES, write_report
     from spikeprof.reporting.user_models import parse_factory
@@ -68,6 +69,7 @@ def profile_user_models(models, inputs, time_layout, time_steps, out, energy_tab
         check_choice("format", fmt, FORMATS)
     table = resolve_table(energy_table, e_mac, e_ac)
     specs = parse_specs(energy_model)
+    scenarios = select_scenarios(list(deployment))
     for spec in models:
         parse_factory(spec)
     if out is None:
@@ -78,7 +80,8 @@ def profile_user_models(models, inputs, time_layout, time_steps, out, energy_tab
     run_info = {"models": list(models), "inputs": str(inputs), "time_layout": time_layout,
                 "time_steps": time_steps, "seed": seed}
     warn_nonfinite(runs)
-    written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=specs)
+    written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=specs,
+                           scenarios=scenarios)
     from spikeprof.cli.profile import print_summary  # the agents' console table, shared
 
     print_summary(out / "summary.json")

@@ -202,27 +202,34 @@ SUMMARY_COLUMNS = names(SUMMARY)
 ENERGY_COLUMNS = names(ENERGY)
 BREAKEVEN_COLUMNS = names(BREAKEVEN)
 
-# -- verdict.csv: one row per spiking model and estimator (the deployment it stands for) ------------
+# -- verdict.csv: one row per spiking model and scenario / estimator -------------------------------
 
 VERDICT = (
     Column("model", "the spiking model's name"),
     Column("baseline", "the ANN it is compared with (the first ann variant profiled)"),
-    Column("scenario", "the estimator spec that prices both nets (spikeprof energy-models)"),
-    Column("snn_platform", "where the spiking net is priced"),
-    Column("ann_platform", "where the ANN is priced (same chip: the ANN charged on the spiking chip)"),
-    Column("weight_reuse", "memory estimators: how often weights are read (call, step, stationary)"),
-    Column("precision", "the compute table's precision (fp32, fp16, int32, int8 or a user table)"),
-    Column("ratio", "spiking energy / ANN energy per decision at the central constants"),
+    Column("scenario", "a deployment scenario (spikeprof energy-models lists them; or a user FILE.json) or "
+                       "an estimator spec that prices both nets"),
+    Column("kind", "deployment (each net on its own platform), formula, same chip (the ANN charged on "
+                   "the spiking chip: not a deployment) or estimator (one estimator for both nets)"),
+    Column("snn_platform", "where the spiking net is priced (dataflow, precision, weight reads)"),
+    Column("ann_platform", "where the ANN is priced"),
+    Column("weight_reuse", "accelerator sides: how often weights are read (call, step, stationary)"),
+    Column("precision", "the precision of both nets (fp32, fp16, int8, int4; chip: the chip's own "
+                        "formats), SNN/ANN where they differ"),
+    Column("ratio", "spiking energy / ANN energy per decision at the central constants (x)"),
     Column("ratio_low", "the lowest ratio with each shared constant (memory levels, chip figures) at one "
-                        "value for both nets, over every corner of their ranges"),
-    Column("ratio_high", "the highest such ratio"),
+                        "value for both nets, over every corner of their ranges (x)"),
+    Column("ratio_high", "the highest such ratio (x)"),
     Column("ratio_independent_low", "the ratio's low end with every constant free for each net on its own "
-                                    "(interval arithmetic: conservative)"),
-    Column("ratio_independent_high", "its high end"),
+                                    "(interval arithmetic: conservative) (x)"),
+    Column("ratio_independent_high", "its high end (x)"),
+    Column("snn_uj", "the spiking net's energy per decision at the central constants, uJ"),
+    Column("ann_uj", "the ANN's energy per decision at the central constants, uJ"),
     Column("breakeven_density", "input spike density (0..1) at which the whole spiking net costs what the "
-                                "ANN does (breakeven.csv's (whole net) row); empty when none"),
+                                "ANN does (the (whole net) line of breakeven.csv); empty when none"),
     Column("verdict", "wins (ratio_high < 1), loses (ratio_low > 1) or depends (the shared-constant range "
                       "straddles 1)"),
+    Column("note", "why this pairing (bit-matched, as trained, not a deployment, ...)"),
 )
 VERDICT_COLUMNS = names(VERDICT)
 #: What the gate watches: per layer, and per model (the baseline's "layers" and "global").

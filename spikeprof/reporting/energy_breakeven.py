@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from spikeprof.profiler.energy.breakeven import NET, ann_energy, breakeven, eligible, snn_energy, what_if
+from spikeprof.profiler.energy.estimators import EstimatorInfo
 from spikeprof.profiler.energy.models import Context
 from spikeprof.profiler.energy.ranges import Range
 from spikeprof.profiler.result import LayerProfile
@@ -87,10 +88,28 @@ def silent(layer: LayerProfile) -> LayerProfile:
 
 def floor_energy(run: RolloutProfile, model: EnergyModel, ctx: Context) -> Range:
     """The whole net with no spike at all, pJ per decision (see ``silent``)."""
-    info, quiet = model.info, replace(ctx, density=0.0)
+    return silent_energy(run, model.info, ctx)
+
+
+def silent_energy(run: RolloutProfile, info: EstimatorInfo, ctx: Context) -> Range:
+    """``run``'s net with no spike at all under estimator ``info`` and ``ctx``, pJ per decision."""
+    quiet = replace(ctx, density=0.0, worst_density=0.0)
     total = Range.sum(Range.sum(info.function(silent(layer), quiet)[0].values())
                       for layer in run.result.layers)
     return total * (1 / run.decisions)
+
+
+def spike_density(run: RolloutProfile) -> float | None:
+    """The measured input density of ``run``'s spike-driven synaptic layers together (None: none)."""
+    layers = [layer for layer in run.result.layers if eligible(layer)]
+    if not layers:
+        return None
+    return sum(lay.input_nnz for lay in layers) / sum(lay.input_numel for lay in layers)
+
+
+def whole_breakeven(ann: Range, floor: Range, measured: Range, density: float) -> dict[str, float | None]:
+    """The whole net's d* at each end (``ENDS``): density x (ann - floor) / (measured - floor)."""
+    return _star(ann, floor, measured, density)
 
 
 def _star(ann: Range, floor: Range, measured: Range, density: float) -> dict[str, float | None]:

@@ -28,9 +28,11 @@ from typing import Any
 
 from spikeprof.files import atomic_write, atomic_write_text, cell, csv_text, json_text, write_folder
 from spikeprof.profiler import energy
+from spikeprof.profiler.energy.scenarios import Scenario, select_scenarios
 from spikeprof.reporting import columns, energy_figures, figures
 from spikeprof.reporting.energy_breakeven import all_lines, breakeven_rows
 from spikeprof.reporting.energy_models import EnergyModel, EnergyReport, energy_report, parse_specs
+from spikeprof.reporting.energy_sensitivity import base_scenario, crossings, plot_sensitivity, sensitivity
 from spikeprof.reporting.energy_tables import (
     energy_rows,
     markdown_energy,
@@ -94,15 +96,20 @@ def write_report(
     formats: Sequence[str] = ("csv",),
     run_info: dict[str, Any] | None = None,
     energy_models: Sequence[EnergyModel] | None = None,
+    scenarios: Sequence[Scenario] | None = None,
 ) -> list[Path]:
     """Write every report file into the folder ``out``, as a unit (``files.write_folder``: a reader
     sees the previous report or this one, never a mix; other files in ``out`` are kept); return the
     paths written. ``report.md`` is always written; ``formats`` may add ``json``.
 
-    ``energy_models``: the selected estimators (``energy_models.parse_specs``; None: the default).
+    ``energy_models``: the selected estimators (``energy_models.parse_specs``; None: the default);
+    ``scenarios``: the deployment scenarios of ``verdict.csv`` (``scenarios.select_scenarios``; None:
+    every built-in).
     """
+    chosen = tuple(scenarios) if scenarios is not None else select_scenarios(None)
     return write_folder(Path(out), REPORT_FILES, lambda folder: _write_files(
-        folder, runs, table, formats=formats, run_info=run_info, energy_models=energy_models))
+        folder, runs, table, formats=formats, run_info=run_info, energy_models=energy_models,
+        scenarios=chosen))
 
 
 #: Every file name a report folder may hold from spikeprof (owned by the unit write: an old one the
@@ -111,6 +118,7 @@ REPORT_FILES = frozenset({
     "layers.csv", "timesteps.csv", "summary.csv", "energy.csv", "breakeven.csv", "summary.json",
     "layers.json", "timesteps.json", "report.md", "density_per_layer.png", "density_over_time.png",
     "energy_per_decision.png", "breakeven.png", "training_step.csv", "verdict.csv", "verdict.png",
+    "sensitivity.png",
 })
 
 
@@ -122,6 +130,7 @@ def _write_files(
     formats: Sequence[str],
     run_info: dict[str, Any] | None,
     energy_models: Sequence[EnergyModel] | None,
+    scenarios: Sequence[Scenario],
 ) -> list[Path]:
     models = tuple(energy_models) if energy_models is not None else parse_specs(None)
     report = energy_report(runs, models, table)
@@ -139,7 +148,10 @@ def _write_files(
     text("summary.csv", csv_text(summary, columns.names(columns.summary_table([m.spec for m in models]))))
     text("energy.csv", csv_text(energy_rows(report), columns.ENERGY_COLUMNS))
     text("breakeven.csv", csv_text(breakeven, columns.BREAKEVEN_COLUMNS))
-    verdict = verdict_rows(report, breakeven)
+    verdict = verdict_rows(report, breakeven, scenarios)
+    base = base_scenario(scenarios)
+    tornadoes = sensitivity(runs, report.reference, base) if verdict and base is not None else []
+    said = sentences(verdict, crossings(tornadoes), base.name if base is not None else "")
     if verdict:
         text("verdict.csv", csv_text(verdict, columns.VERDICT_COLUMNS))
     unclassified = {
@@ -156,7 +168,7 @@ def _write_files(
         "unclassified": unclassified,
         "nonfinite_layers": {run.name: list(run.result.nonfinite_layers) for run in runs
                              if run.result.nonfinite_layers},
-        "verdict": sentences(verdict),
+        "verdict": said,
     }
     text("summary.json", json_text(document))
     if "json" in formats:
@@ -164,7 +176,7 @@ def _write_files(
         text("timesteps.json", json_text(steps))
     energy_md = markdown_energy(report, breakeven)
     if verdict:
-        energy_md = ("## Verdict\n\n" + "".join(f"- {line}\n" for line in sentences(verdict))
+        energy_md = ("## Verdict\n\n" + "".join(f"- {line}\n" for line in said)
                      + "\nVerdicts use the shared-constant range (each constant one value for both nets, "
                      "every corner); the conservative one, each net on its own, is beside it in "
                      "`verdict.csv`, `verdict.png`.\n\n" + energy_md)
@@ -174,6 +186,9 @@ def _write_files(
     written += _energy_figures(out, report)
     if verdict:
         written.append(atomic_write(out / "verdict.png", lambda handle: plot_verdict(handle, verdict)))
+    if tornadoes:
+        written.append(atomic_write(out / "sensitivity.png", lambda handle: plot_sensitivity(
+            handle, tornadoes, base, report.reference.name)))
     return written
 
 

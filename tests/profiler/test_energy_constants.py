@@ -102,7 +102,12 @@ def test_builtin_profiles_hold_the_notes_figures():
     assert tn.synaptic_op == Range.exact(26.0) and tn.neuron_update is None and "static power" in tn.includes
     assert (sp2.synaptic_op, sp2.neuron_update) == (Range.exact(450.0), Range.exact(2190.0))
     assert (sp1.synaptic_op, sp1.neuron_update) == (Range.exact(13300.0), Range.exact(26000.0))
-    with pytest.raises(SpikeprofError, match="valid choices: loihi, truenorth, spinnaker2, spinnaker1"):
+    sanafe = hardware.get_profile("loihi-sanafe")  # SANA-FE's silicon fit (the notes' figures)
+    assert (sanafe.synaptic_op, sanafe.neuron_update) == (Range.exact(35.5), Range.exact(72.8))
+    assert (sanafe.neuron_update_inactive, sanafe.spike_routed) == (Range.exact(51.2), Range.exact(76.8))
+    assert "SANA-FE" in sanafe.source
+    choices = "valid choices: loihi, loihi-sanafe, truenorth, spinnaker2, spinnaker1"
+    with pytest.raises(SpikeprofError, match=choices):
         hardware.get_profile("loihi2")
 
 

@@ -11,6 +11,7 @@ from torch import nn
 
 from spikeprof import profile_model
 from spikeprof.profiler.energy import resolve_table
+from spikeprof.profiler.energy.scenarios import SCENARIOS
 from spikeprof.reporting.energy_models import parse_specs
 from spikeprof.reporting.energy_verdict import sentences, verdict_of
 from spikeprof.reporting.report import write_report
@@ -38,30 +39,62 @@ def test_verdict_rows_carry_the_reports_own_ratios(tmp_path):
     write_report(tmp_path, runs, resolve_table(None), energy_models=models)
     rows = list(csv.DictReader((tmp_path / "verdict.csv").open()))
     summary = {row["model"]: row for row in csv.DictReader((tmp_path / "summary.csv").open())}
-    assert [r["scenario"] for r in rows] == [m.spec for m in models]
-    for row in rows:
+    estimators = [r for r in rows if r["kind"] == "estimator"]
+    assert [r["scenario"] for r in estimators] == [m.spec for m in models]
+    assert [r["scenario"] for r in rows if r["kind"] != "estimator"] == list(SCENARIOS)
+    for row in estimators:
         spec = row["scenario"]
         known = float(summary["snn"][f"energy_pj[{spec}]"]) / float(summary["ann"][f"energy_pj[{spec}]"])
         assert abs(float(row["ratio"]) - known) <= 1e-6 * known
+        assert row["precision"] == "fp32"
+    for row in rows:
         assert float(row["ratio_low"]) <= float(row["ratio"]) <= float(row["ratio_high"])
         assert row["verdict"] == verdict_of(float(row["ratio_low"]), float(row["ratio_high"]))
-        assert row["baseline"] == "ann" and row["precision"] == "fp32"
-    reuse = {r["scenario"]: r["weight_reuse"] for r in rows}
+        assert row["baseline"] == "ann"
+        uj = float(row["snn_uj"]) / float(row["ann_uj"])
+        assert abs(uj - float(row["ratio"])) <= 1e-6 * uj
+    reuse = {r["scenario"]: r["weight_reuse"] for r in estimators}
     assert reuse == {"compute": "", "memory:event": "call", "memory:event@step": "step", "hardware:loihi": ""}
-    assert (tmp_path / "verdict.png").read_bytes()[:4] == b"\x89PNG"
+    bits = {r["scenario"]: r["precision"] for r in rows}
+    assert bits["loihi/accel-int8"] == "chip/int8" and bits["accel-event/accel-dense-int8"] == "int8"
+    for name in ("verdict.png", "sensitivity.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
     document = json.loads((tmp_path / "summary.json").read_text())
-    assert document["verdict"][0].startswith("snn vs ann: ")
+    assert document["verdict"][0].startswith("snn vs ann: of 11 deployment scenarios it ")
     assert "## Verdict" in (tmp_path / "report.md").read_text()
 
 
-def test_no_verdict_without_an_ann_and_sentences_name_each_estimator(tmp_path):
+def test_no_verdict_without_an_ann(tmp_path):
     runs = _runs()
     write_report(tmp_path, runs[1:], resolve_table(None))
-    assert not (tmp_path / "verdict.csv").exists()
-    rows = [{"model": "m", "baseline": "a", "scenario": s, "ratio": r, "verdict": v, "weight_reuse": w}
-            for s, r, v, w in (("paper", 0.1, "wins", ""), ("memory:event", 1.2, "depends", "call"),
-                               ("memory:event@step", 5.0, "loses", "step"))]
+    assert not (tmp_path / "verdict.csv").exists() and not (tmp_path / "sensitivity.png").exists()
+
+
+def _row(scenario, ratio, verdict, **structure):
+    base = {"the SNN's platform": "loihi", "the ANN's platform": "accel45-2mib",
+            "the SNN's precision": "chip", "the ANN's precision": "int8", "the weight reuse": "call"}
+    return {"model": "m", "baseline": "a", "scenario": scenario, "kind": "deployment", "ratio": ratio,
+            "verdict": verdict, "weight_reuse": "call", "structure": {**base, **structure}}
+
+
+def test_the_sentence_names_the_one_choice_that_flips_the_verdict():
+    rows = [_row("loihi/int8", 2.0, "loses"),
+            _row("loihi/fp32", 0.3, "wins", **{"the ANN's precision": "fp32"}),
+            _row("truenorth/fp32", 0.5, "wins", **{"the SNN's platform": "truenorth",
+                                                    "the ANN's precision": "fp32"}),
+            {"model": "m", "baseline": "a", "scenario": "paper", "kind": "formula", "ratio": 0.1,
+             "verdict": "wins", "weight_reuse": ""}]
     (line,) = sentences(rows)
-    assert line == ("m vs a: saves energy under paper (0.1x); depends on the constants under memory:event "
-                    "(1.2x); costs more under memory:event@step (5x); the memory estimators' verdict flips "
-                    "with the weight-reuse policy.")
+    assert line == ("m vs a: of 3 deployment scenarios it saves energy in 2 (loihi/fp32 0.3x, truenorth/fp32 "
+                    "0.5x), costs more in 1 (loihi/int8 2x); the verdict flips on the ANN's precision "
+                    "(loihi/int8 loses, loihi/fp32 wins); paper 0.1x wins.")
+
+
+def test_a_scenario_that_never_flips_says_so():
+    (line,) = sentences([_row("x", 3.0, "loses"), _row("y", 4.0, "loses", **{"the ANN's precision": "fp32"})])
+    assert "costs more in 2 (x 3x, y 4x); no single structural choice among them flips it." in line
+
+
+def test_a_sensitivity_bar_across_1x_is_named_in_the_sentence():
+    (line,) = sentences([_row("x", 3.0, "loses")], {"m": ["the ANN's buffer"]}, "x")
+    assert line.endswith("in the sensitivity of x, the ANN's buffer alone can flip it.")

@@ -135,6 +135,10 @@ def test_a_small_move_is_printed_with_the_digits_that_show_it(user_files):
     ("wrong shape", ["--model", "{dir}/mynet.py:build", "--inputs", "{dir}/wide.pt"], "failed on --inputs"),
     ("nan inputs", ["--model", "{dir}/mynet.py:build", "--inputs", "{dir}/nan.pt"], "NaN"),
     ("both", ["{dir}/x.pt", "--model", "{dir}/mynet.py:build"], "not both"),
+    ("unknown deployment", ["--model", "{dir}/mynet.py:build", "--deployment", "highway"],
+     "unknown deployment scenario 'highway'"),
+    ("bad deployment file", ["--model", "{dir}/mynet.py:build", "--deployment", "{dir}/dep.json"],
+     "buffer_kib must be a positive integer"),
 ])
 def test_bad_user_model_input_is_one_line_and_exit_2(user_files, case, args, message):
     (user_files / "bad.py").write_text(
@@ -145,6 +149,8 @@ def test_bad_user_model_input_is_one_line_and_exit_2(user_files, case, args, mes
     torch.save(torch.rand(3), user_files / "short.pt")
     torch.save(torch.rand(4, 3, 2, 6, 6), user_files / "wide.pt")
     torch.save(torch.full((4, 3, 1, 6, 6), float("nan")), user_files / "nan.pt")
+    (user_files / "dep.json").write_text('{"snn": {"platform": "loihi"}, "ann": {"platform": "accel45", '
+                                         '"dataflow": "dense", "buffer_kib": -1}}')
     args = [a.format(dir=user_files) for a in args]
     if "--inputs" not in args and case not in ("both",):
         args += ["--inputs", str(user_files / "x.pt")]

@@ -1,4 +1,5 @@
-"""What ``spikeprof energy-models`` lists: every table, memory level, constant and hardware profile.
+"""What ``spikeprof energy-models`` lists: every table, memory level, constant, hardware profile,
+precision, platform and deployment scenario.
 
 Plain data (titles, column names, rows of strings, notes), so the CLI only renders it. The named
 estimators (``estimators.ESTIMATORS``) are listed from their registry; which of them a report uses
@@ -14,8 +15,10 @@ from spikeprof.profiler.energy import constants
 from spikeprof.profiler.energy.estimators import ESTIMATORS as REGISTRY
 from spikeprof.profiler.energy.hardware import PROFILES, HardwareProfile
 from spikeprof.profiler.energy.memory import LEVELS
+from spikeprof.profiler.energy.precision import PRECISIONS
 from spikeprof.profiler.energy.ranges import Range
 from spikeprof.profiler.energy.reuse import DEFAULT_REUSE, REUSE_NOTES
+from spikeprof.profiler.energy.scenarios import PLATFORMS, SCENARIOS
 from spikeprof.profiler.energy.tables import DEFAULT_TABLE, TABLES
 
 
@@ -118,6 +121,37 @@ def reuse_section() -> Section:
     return Section("Weight reuse (memory estimators)", ("policy", "weights read"), rows, notes)
 
 
+def precision_section() -> Section:
+    """The precisions of deployment scenarios (``precision``)."""
+    rows = [(p.name, str(p.weight_bits), str(p.activation_bits), str(p.membrane_bits), fmt(p.table.e_add),
+             fmt(p.table.e_mult), fmt(p.table.e_mac)) for p in PRECISIONS.values()]
+    notes = [f"{p.name}: {p.note}" for p in PRECISIONS.values()]
+    notes.append("streams and placement scale by bits / 32 (the profile records float32 bytes); a random "
+                 "event access stays one 64-bit word; routed spikes are addresses (not scaled); chips: their "
+                 "own formats")
+    return Section("Precisions (deployment scenarios)", ("precision", "weight bits", "activation bits",
+                   "membrane bits", "add pJ", "mult pJ", "MAC pJ"), rows, notes)
+
+
+def platforms_section() -> Section:
+    rows = [(p.name, p.kind, p.estimator, p.description) for p in PLATFORMS.values()]
+    notes = [f"{p.name}: {' / '.join(f'{lv.name}' for lv in p.levels)}, " +
+             (f"buffer {p.buffer.name}: {p.buffer.note}" if p.buffer is not None else "")
+             for p in PLATFORMS.values() if p.kind == "accelerator"]
+    return Section("Platforms (deployment scenarios)", ("platform", "kind", "estimator", "what"), rows, notes)
+
+
+def scenarios_section() -> Section:
+    rows = [(s.name, s.kind, s.snn.describe(), s.ann.describe(), s.note) for s in SCENARIOS.values()]
+    notes = ["spikeprof profile --deployment NAME[,NAME] or FILE.json (default: all of these; none: no "
+             "scenario); verdict.csv has a row per spiking model and scenario, sensitivity.png varies the "
+             "first deployment scenario",
+             'FILE.json: {"name": .., "snn": {"platform": "loihi"}, "ann": {"platform": "accel45-2mib", '
+             '"dataflow": "dense", "precision": "int8", "reuse": "call", "buffer_kib": 4096}, "note": ..}; '
+             'a side may be {"hardware": "CHIP.json"} (a user hardware profile)']
+    return Section("Deployment scenarios", ("scenario", "kind", "SNN on", "ANN on", "note"), rows, notes)
+
+
 def catalog(user_profiles: Iterable[HardwareProfile] = ()) -> list[Section]:
     """Every section, built-ins first, then ``user_profiles``, then the estimators and the weight reuse
     policies."""
@@ -126,4 +160,5 @@ def catalog(user_profiles: Iterable[HardwareProfile] = ()) -> list[Section]:
     sections += [profile_section(profile, "User profile") for profile in user_profiles]
     sections.append(estimators_section())
     sections.append(reuse_section())
+    sections += [precision_section(), platforms_section(), scenarios_section()]
     return sections

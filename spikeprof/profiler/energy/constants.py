@@ -96,6 +96,23 @@ def _sram(size: str, capacity_bytes: int, sj_pj: float) -> Constant:
 SRAM_8KIB = _sram("8 KiB", 8 * KIB, 10.0)
 SRAM_32KIB = _sram("32 KiB", 32 * KIB, 20.0)
 SRAM_1MIB = _sram("1 MiB", 1024 * KIB, 100.0)
+
+
+def sram_buffer(capacity_bytes: int) -> Constant:
+    """A global SRAM buffer above 1 MiB (a 45 nm accelerator's declared buffer), pJ per 64-bit access.
+
+    No Horowitz figure exists above 1 MiB: central = qualia's formula for the array (the one model here
+    that grows with capacity), low = the 1 MiB figure (SpikingJelly's table, flat beyond 1 MiB).
+    """
+    qualia = qualia_sram_access_pj(capacity_bytes)
+    low = min(SRAM_1MIB.central, qualia)
+    size = f"{capacity_bytes / (1024 * KIB):g} MiB"
+    note = (f"qualia's formula gives {qualia:.4g} pJ (central); low = the 1 MiB figure {SRAM_1MIB.central:g} "
+            "pJ (SpikingJelly is flat beyond 1 MiB); no published figure for this size")
+    word = Range(low, qualia, max(qualia, low))
+    return Constant(f"sram {size}", word, "pJ per 64-bit access", QUALIA, note)
+
+
 DRAM = Constant(
     "dram", Range(1300.0, 1950.0, 2600.0), "pJ per 64-bit access", HOROWITZ,
     "published as 1.3-2.6 nJ; central = the midpoint (a choice, not a published figure)",

@@ -6,6 +6,7 @@ Built-ins (every figure from the source named in its profile; ranges explained i
 profile        synop      neuron update                spike routed        per hop
 =============  =========  ===========================  ==================  ==========
 loihi          23.6 min   81 active / 52 inactive      1.7 (within tile)   ~3.5
+loihi-sanafe   35.5       72.8 active / 51.2 inactive  76.8 (outgoing)     -
 truenorth      26         (included in the synop)      (included)          (included)
 spinnaker2     ~450       ~2190                        -                   -
 spinnaker1     13300      26000                        -                   -
@@ -70,6 +71,8 @@ DAVIES = ('Davies et al., "Loihi: a neuromorphic manycore processor with on-chip
 MEROLLA = ('Merolla et al., "A million spiking-neuron integrated circuit with a scalable communication '
            'network and interface", Science 345(6197), 2014')
 NOT_ESTABLISHED = "spike routing (no figure); whether the figures include static power: not established here"
+SANAFE = ("Boyle et al., SANA-FE: simulating advanced neuromorphic architectures for fast exploration "
+          "(SLAM-Lab/SANA-FE, arch/loihi.yaml: costs fitted to Loihi silicon measurements)")
 HOEPPNER = "Hoeppner et al. 2019, arXiv 1903.08941 (SpiNNaker 2 prototype chip)"
 
 PROFILES: dict[str, HardwareProfile] = {
@@ -85,6 +88,16 @@ PROFILES: dict[str, HardwareProfile] = {
         ranges_note=(f"synop 23.6 pJ is the published minimum: central = low = 23.6, high = "
                      f"{MINIMUM_HIGH_FACTOR:g} x 23.6 (an assumption, not published); the others single "
                      "figures (hop ~3.5 pJ approximate)"),
+    ),
+    "loihi-sanafe": HardwareProfile(
+        "loihi-sanafe", SANAFE,
+        synaptic_op=Range.exact(35.5), neuron_update=Range.exact(72.8),
+        neuron_update_inactive=Range.exact(51.2),
+        spike_routed=Range.exact(76.8), spike_hop=None,
+        includes=("SANA-FE's fitted Loihi costs: synaptic op, neuron update (active / inactive), energy per "
+                  "outgoing spike (message generation and routing as fitted)"),
+        excludes="static / leakage power, off-chip I/O, host; hops charged inside the per-spike figure",
+        ranges_note="single fitted figures: low = central = high (Davies' pre-silicon table: profile loihi)",
     ),
     "truenorth": HardwareProfile(
         "truenorth", MEROLLA,

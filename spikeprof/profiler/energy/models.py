@@ -18,6 +18,7 @@ from spikeprof.profiler.energy import constants
 from spikeprof.profiler.energy.compute import layerwise_energy, paper_energy
 from spikeprof.profiler.energy.hardware import HardwareProfile, profile_energy
 from spikeprof.profiler.energy.memory import LEVELS, MemoryLevel, place
+from spikeprof.profiler.energy.precision import Precision
 from spikeprof.profiler.energy.ranges import Range
 from spikeprof.profiler.energy.reuse import (
     DEFAULT_REUSE,
@@ -57,7 +58,9 @@ class Context:
     ``param_bytes``: {layer: parameter bytes} (``parameter_bytes(model)``; absent: a layer's dense
     weight bytes per call, which is ``steps_per_call`` x its parameters, an upper bound);
     ``address_bytes``: bytes per routed spike in a what-if (break-even); ``reuse``: the weight-reuse
-    policy of the memory-traffic pricing (``reuse.REUSE_POLICIES``: call, step, stationary). Derived
+    policy of the memory-traffic pricing (``reuse.REUSE_POLICIES``: call, step, stationary);
+    ``precision``: the number formats the memory traffic is priced at (``precision``; None: the bytes
+    as recorded; its compute row is the caller's ``table``). Derived
     per net by ``derive``: ``spiking``, the global ``density`` and the worst layer's
     (``worst_density``: the highest spike density of a neuron layer), and the memory level of each
     layer's weights, activations, routed spikes and event accumulators (one time step's outputs).
@@ -71,6 +74,7 @@ class Context:
     address_bytes: int = ADDRESS_BYTES
     levels: tuple[MemoryLevel, ...] = LEVELS
     reuse: str = DEFAULT_REUSE
+    precision: Precision | None = None
     spiking: bool = False
     density: float = 0.0
     worst_density: float = 0.0
@@ -86,19 +90,33 @@ class Context:
         if self.dataflow is not None:
             check_choice("dataflow", self.dataflow, DATAFLOWS)
         check_reuse(self.reuse)
+        ws, acts_scale, ms = self.scales
         weights, acts, accs = {}, {}, {}
         for layer in result.layers:
             dense = layer.traffic.get("dense", Traffic())
             calls = max(layer.calls, 1)
             own = self.param_bytes.get(layer.name) if self.param_bytes is not None else None
-            weights[layer.name] = place(int(own if own is not None else dense.weights // calls), self.levels)
-            acts[layer.name] = place(int((dense.inputs + dense.outputs) // calls), self.levels)
-            accs[layer.name] = place(math.ceil(accumulator_traffic(layer).capacity), self.levels)
+            wbytes = int(own if own is not None else dense.weights // calls)
+            abytes = int((dense.inputs + dense.outputs) // calls)
+            weights[layer.name] = place(_scaled(wbytes, ws), self.levels)
+            acts[layer.name] = place(_scaled(abytes, acts_scale), self.levels)
+            accs[layer.name] = place(_scaled(math.ceil(accumulator_traffic(layer).capacity), ms), self.levels)
         density = result.density
         clean = 0.0 if math.isnan(density) else density
         worst = max((lay.density for lay in result.neuron_layers if not math.isnan(lay.density)), default=0.0)
         return replace(self, spiking=bool(result.neuron_layers), density=clean, worst_density=worst,
                        weight_level=weights, act_level=acts, spike_level=dict(acts), acc_level=accs)
+
+    @property
+    def scales(self) -> tuple[float, float, float]:
+        """Bytes moved per recorded byte of (weights, activations, membranes): 1 without a precision."""
+        p = self.precision
+        return (1.0, 1.0, 1.0) if p is None else (p.weight_scale, p.activation_scale, p.membrane_scale)
+
+
+def _scaled(nbytes: int, scale: float) -> int:
+    """``nbytes`` at ``scale`` bytes per recorded byte (whole bytes, rounded up)."""
+    return nbytes if scale == 1.0 else math.ceil(nbytes * scale)
 
 
 def paper_layer(layer: LayerProfile, ctx: Context, *, worst: bool = False) -> tuple[Components, Counts]:
@@ -147,28 +165,32 @@ def memory_layer(layer: LayerProfile, ctx: Context) -> tuple[Components, Counts]
     if ctx.dataflow is None:
         raise SpikeprofError("the memory estimator needs a dataflow: dense or event")
     t = layer.traffic.get(ctx.dataflow, Traffic())
+    ws, acts_scale, ms = ctx.scales
     act = ctx.act_level.get(layer.name, ctx.levels[0])
     wlevel = ctx.weight_level.get(layer.name, ctx.levels[0])
     w = weight_traffic(layer, ctx.dataflow, ctx.reuse)
-    weights = wlevel.byte_energy * w.stream + wlevel.word_energy * w.read_words
+    weights = wlevel.byte_energy * (w.stream * ws) + wlevel.word_energy * w.read_words
     spike_level = ctx.spike_level.get(layer.name, act)
     if ctx.dataflow == "event":
         acc = accumulator_traffic(layer)
-        neuron_state = max(t.state - acc.nbytes, 0)
+        neuron_state = max(t.state - acc.nbytes, 0) * ms
         state = act.byte_energy * neuron_state + ctx.acc_level.get(layer.name, act).word_energy * acc.words
         spikes = layer.events if t.spikes_routed else 0
         spike_words = spikes * words_per_access(t.spikes_routed, spikes)
         routed = spike_level.word_energy * spike_words
     else:
-        state, routed = act.byte_energy * t.state, spike_level.byte_energy * t.spikes_routed
+        state, routed = act.byte_energy * (t.state * ms), spike_level.byte_energy * t.spikes_routed
+    moved = (t.inputs + t.outputs) * acts_scale
     parts = {
         "compute": _compute_total(layer, ctx),
         "weights": weights,
-        "activations": act.byte_energy * (t.inputs + t.outputs),
+        "activations": act.byte_energy * moved,
         "state": state,
         "spikes": routed,
     }
     priced = t.total - t.weights + w.stream + w.read_bytes
+    if ctx.precision is not None:
+        priced = moved + t.state * ms + t.spikes_routed + w.stream * ws + w.read_bytes
     return parts, {"bytes": priced, "fallback_ops": t.fallback_ops}
 
 
