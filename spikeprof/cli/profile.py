@@ -187,62 +187,14 @@ def profile(
         warn_nonfinite(runs)
         written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=models,
                                scenarios=scenarios)
-        print_summary(out / "summary.json")
+        from spikeprof.reporting.console import print_summary
+
+        print_summary(written.summary)
         if training_step:
             from spikeprof.cli.training_step import profile_training_steps
 
             written.append(profile_training_steps(loaded, seed, device, table, out))
         typer.echo(f"wrote {len(written)} files to {out}")
-
-
-def print_summary(summary_json: Path) -> None:
-    """One row per model: behaviour, sparsity, and per selected estimator the energy per decision and the
-    ratio to the reference ANN with their ranges, as written to summary.json."""
-    import json
-
-    from rich.console import Console
-    from rich.markup import escape
-    from rich.table import Table
-
-    from spikeprof.profiler.energy.ranges import Range
-    from spikeprof.reporting.energy_tables import times, uj
-
-    summary = json.loads(summary_json.read_text())
-    specs = [doc["spec"] for doc in summary["energy_models"]]
-    agents = any(row.get("return_mean") is not None for row in summary["models"])
-    ann = summary["reference_ann"]
-    vs = f", ratio to {ann} [low, high]" if ann else ""
-    compute = summary["energy_table"]["name"]
-    unit = "decision" if agents else "sample"
-    table = Table(title=escape(f"per {unit}; energy uJ [low, high]{vs}; {compute} compute table"))
-    behaviour = ("return", "crash/ep") if agents else ()
-    for column in ("model", "variant", *behaviour, "density % mean/max", "MACs (M)", "ACs (M)",
-                   *specs, "unclassified"):
-        table.add_column(column, justify="left" if column in ("model", "variant") else "right")
-    for row in summary["models"]:
-        density = (
-            f"{100 * row['density_mean']:.2f} / {100 * row['density_max']:.2f}"
-            if row["density_mean"] is not None
-            else "-"
-        )
-        cells = []
-        for spec in specs:
-            energy = Range(row[f"energy_pj_low[{spec}]"], row[f"energy_pj[{spec}]"],
-                           row[f"energy_pj_high[{spec}]"])
-            ratio = None if row[f"vs_ann[{spec}]"] is None else Range(
-                row[f"vs_ann_low[{spec}]"], row[f"vs_ann[{spec}]"], row[f"vs_ann_high[{spec}]"])
-            cells.append(escape(f"{uj(energy)}\n{times(ratio)}" if ann else uj(energy)))
-        shown = (f"{row['return_mean']:.2f}", f"{row['crash_rate']:.2f}") if agents else ()
-        table.add_row(
-            row["model"], row["variant"], *shown, density,
-            f"{row['macs'] / 1e6:.3f}", f"{row['acs'] / 1e6:.3f}", *cells, str(row["unclassified_ops"]),
-        )
-    console = Console()
-    if not console.is_terminal:  # rich would wrap a pipe or log at 80 columns
-        console = Console(width=110 + 24 * len(specs))
-    console.print(table)
-    for line in summary.get("verdict", []):
-        typer.echo(f"verdict: {line}")
 
 
 _GATE, _MODEL, _WRITE = "The gate", "Your own model (instead of checkpoints)", "Writing a baseline"

@@ -82,9 +82,9 @@ def profile_user_models(models, inputs, time_layout, time_steps, out, energy_tab
     warn_nonfinite(runs)
     written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=specs,
                            scenarios=scenarios)
-    from spikeprof.cli.profile import print_summary  # the agents' console table, shared
+    from spikeprof.reporting.console import print_summary  # the agents' console table, shared
 
-    print_summary(out / "summary.json")
+    print_summary(written.summary)
     typer.echo(f"wrote {len(written)} files to {out}")
 
 

@@ -185,9 +185,10 @@ def estimator_columns(spec: str) -> tuple[Column, ...]:
         Column(f"energy_pj_high[{spec}]", f"energy under {spec}, each constant at its high end, pJ/decision"),
         Column(f"vs_ann[{spec}]", f"energy_pj[{spec}] / that of the first ann model profiled with it "
                                   "(1 for that model itself; empty without one)"),
-        Column(f"vs_ann_low[{spec}]", f"low end of the ratio: energy_pj_low[{spec}] / the ANN's high end "
-                                      "(interval arithmetic, constants independent: a conservative bound)"),
-        Column(f"vs_ann_high[{spec}]", f"high end of the ratio: energy_pj_high[{spec}] / the ANN's low end"),
+        Column(f"vs_ann_low[{spec}]", "low end of the ratio with each constant both nets share at one value "
+                                      "for both (every corner of their ranges; verdict.csv has the "
+                                      "conservative, independent one)"),
+        Column(f"vs_ann_high[{spec}]", "high end of that ratio"),
     )
 
 

@@ -69,7 +69,7 @@ def plot_energy_per_decision(target: Target, report: EnergyReport) -> None:
                     label="low..high")
         top = max((t.high / 1e6 for t in totals), default=1.0) or 1.0
         for i, (run, value) in enumerate(zip(runs, central, strict=True)):
-            ratio = times(report.ratio(run, model)) if report.reference is not None else ""
+            ratio = times(report.shared_ratio(run, model)) if report.reference is not None else ""
             text = _short(value) + (f"\n{ratio.replace(' [', chr(10) + '[')}" if ratio else "")
             ax.text(i, totals[i].high / 1e6 + 0.02 * top, text, ha="center", va="bottom", fontsize=6.5)
         ax.set_ylim(0, top * 1.45)

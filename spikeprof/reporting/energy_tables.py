@@ -47,12 +47,13 @@ def energy_rows(report: EnergyReport) -> list[dict[str, Any]]:
 
 
 def summary_energy(report: EnergyReport) -> dict[str, dict[str, Any]]:
-    """{model: the estimator columns of its summary row} (``columns.estimator_columns``)."""
+    """{model: the estimator columns of its summary row} (``columns.estimator_columns``): the ratios to
+    the ANN with shared constants (``EnergyReport.shared_ratio``)."""
     out: dict[str, dict[str, Any]] = {}
     for run in report.runs:
         row: dict[str, Any] = {}
         for model in report.models:
-            total, ratio = report.of(run, model).total, report.ratio(run, model)
+            total, ratio = report.of(run, model).total, report.shared_ratio(run, model)
             spec = model.spec
             row[f"energy_pj[{spec}]"] = total.central
             row[f"energy_pj_low[{spec}]"] = total.low
@@ -109,10 +110,11 @@ def markdown_energy(report: EnergyReport, breakeven: Sequence[dict[str, Any]]) -
     lines = ["## Energy by estimator", "",
              f"Per {report.unit}, µJ: central [low, high] (every constant at its low / high end; interval "
              "arithmetic, constants independent, so a conservative bound, not a confidence interval)"
-             + (f"; ratio to {ref} (its own ratio: 1)." if ref else "; no ann model profiled, so no ratios."),
+             + (f"; ratio to {ref} (its own ratio: 1) [low, high] with each constant both nets share at one "
+                "value for both (every corner)." if ref else "; no ann model profiled, so no ratios."),
              "", "| estimator | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for model in report.models:
-        cells = [f"{uj(report.of(run, model).total)}<br>{times(report.ratio(run, model))}"
+        cells = [f"{uj(report.of(run, model).total)}<br>{times(report.shared_ratio(run, model))}"
                  if ref else uj(report.of(run, model).total) for run in report.runs]
         lines.append(f"| {model.spec} | " + " | ".join(cells) + " |")
     lines += ["", "Each estimator's components per layer (and per time step t for spiking neuron layers): "

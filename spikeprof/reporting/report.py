@@ -97,7 +97,7 @@ def write_report(
     run_info: dict[str, Any] | None = None,
     energy_models: Sequence[EnergyModel] | None = None,
     scenarios: Sequence[Scenario] | None = None,
-) -> list[Path]:
+) -> ReportFiles:
     """Write every report file into the folder ``out``, as a unit (``files.write_folder``: a reader
     sees the previous report or this one, never a mix; other files in ``out`` are kept); return the
     paths written. ``report.md`` is always written; ``formats`` may add ``json``.
@@ -107,9 +107,20 @@ def write_report(
     every built-in).
     """
     chosen = tuple(scenarios) if scenarios is not None else select_scenarios(None)
-    return write_folder(Path(out), REPORT_FILES, lambda folder: _write_files(
+    document: dict[str, Any] = {}
+    paths = write_folder(Path(out), REPORT_FILES, lambda folder: _write_files(
         folder, runs, table, formats=formats, run_info=run_info, energy_models=energy_models,
-        scenarios=chosen))
+        scenarios=chosen, document=document))
+    return ReportFiles(paths, document)
+
+
+class ReportFiles(list):
+    """The paths a report wrote (a list, in writing order) and ``summary``: the summary.json document
+    they hold, in memory (what the console prints)."""
+
+    def __init__(self, paths: Sequence[Path], summary: dict[str, Any]) -> None:
+        super().__init__(paths)
+        self.summary = summary
 
 
 #: Every file name a report folder may hold from spikeprof (owned by the unit write: an old one the
@@ -131,6 +142,7 @@ def _write_files(
     run_info: dict[str, Any] | None,
     energy_models: Sequence[EnergyModel] | None,
     scenarios: Sequence[Scenario],
+    document: dict[str, Any],
 ) -> list[Path]:
     models = tuple(energy_models) if energy_models is not None else parse_specs(None)
     report = energy_report(runs, models, table)
@@ -158,7 +170,7 @@ def _write_files(
         run.name: [{"layer": op.layer, "op": op.op, "calls": op.calls} for op in run.result.unclassified]
         for run in runs
     }
-    document = {
+    document.update({
         "run": dict(run_info or {}),
         "energy_table": {**table.as_dict(), "unit": "pJ"},
         "energy_models": models_doc(report),
@@ -169,7 +181,7 @@ def _write_files(
         "nonfinite_layers": {run.name: list(run.result.nonfinite_layers) for run in runs
                              if run.result.nonfinite_layers},
         "verdict": said,
-    }
+    })
     text("summary.json", json_text(document))
     if "json" in formats:
         text("layers.json", json_text(layers))

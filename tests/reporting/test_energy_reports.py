@@ -159,7 +159,7 @@ def test_energy_csv_rows_sum_to_the_summary_totals(report):
         assert float(row["energy_pj[paper]"]) == pytest.approx(float(row["energy_pj_paper"]), rel=1e-9)
 
 
-def test_ratio_columns_are_the_ratio_of_the_energies_with_opposite_ends(report):
+def test_ratio_columns_share_constants_inside_the_independent_bounds(report):
     out, printed = report
     summary = by_model(out / "summary.csv")
     ann = summary["ann"]
@@ -171,8 +171,13 @@ def test_ratio_columns_are_the_ratio_of_the_energies_with_opposite_ends(report):
             base = {end: float(ann[f"energy_pj{end}[{spec}]"]) for end in ("", "_low", "_high")}
             ratio = {end: float(row[f"vs_ann{end}[{spec}]"]) for end in ("", "_low", "_high")}
             assert ratio[""] == pytest.approx(energy[""] / base[""], rel=1e-8)
-            assert ratio["_low"] == pytest.approx(energy["_low"] / base["_high"], rel=1e-8)
-            assert ratio["_high"] == pytest.approx(energy["_high"] / base["_low"], rel=1e-8)
+            # one value per shared constant for both nets: never wider than each net's ends apart
+            assert energy["_low"] / base["_high"] * (1 - 1e-9) <= ratio["_low"] <= ratio[""]
+            assert ratio[""] <= ratio["_high"] <= energy["_high"] / base["_low"] * (1 + 1e-9)
+    shared_high = float(summary["ttsa"]["vs_ann_high[hardware:loihi]"])
+    free = (float(summary["ttsa"]["energy_pj_high[hardware:loihi]"])
+            / float(ann["energy_pj_low[hardware:loihi]"]))
+    assert shared_high < 0.9 * free  # the synaptic op's range cancels when both nets share it
     loihi = [float(summary["ssa"][f"vs_ann{end}[hardware:loihi]"]) for end in ("", "_low", "_high")]
     shown = f"{loihi[0]:.2f}x [{loihi[1]:.2f}, {loihi[2]:.2f}]"
     assert shown in printed  # e.g. 2.40x [1.20, 4.67]: the printed table gives every ratio's range
