@@ -20,19 +20,20 @@ Two comparisons, every energy in pJ per decision:
 
 ``breakeven`` / ``breakeven_low`` / ``breakeven_high``: d* at the central constants and the smaller /
 larger of d* at the constants' low and high ends (a sensitivity, as in the engine).
+
+The engine computes every figure (``breakeven.breakeven_report``: rows, fixed parts, the no-spike
+floor; ``breakeven.whole_net``) once per run and estimator; this module scales them per decision
+and formats them (``analyse``: the CSV rows and the figure's lines together).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
-from spikeprof.profiler.energy.breakeven import NET, ann_energy, breakeven, eligible, snn_energy, what_if
-from spikeprof.profiler.energy.estimators import EstimatorInfo
-from spikeprof.profiler.energy.models import Context
+from spikeprof.profiler.energy.breakeven import breakeven_report, whole_net
 from spikeprof.profiler.energy.ranges import Range
-from spikeprof.profiler.result import LayerProfile
 from spikeprof.reporting.energy_models import EnergyModel, EnergyReport, context
 from spikeprof.reporting.rollouts import RolloutProfile
 
@@ -69,79 +70,17 @@ class NetLines:
     whole_breakeven: float | None
 
 
-def silent(layer: LayerProfile) -> LayerProfile:
-    """``layer`` with no spike anywhere: a neuron emits none (no reset adds, nothing routed); a layer
-    with spike-driven ACs gets input density 0 (``breakeven.what_if``); any other layer as it is."""
-    if layer.is_neuron:
-        fired = layer.spikes_pos + layer.spikes_neg
-        reset_adds, reset_mults = (c * fired for c in layer.reset_per_spike)
-        traffic = {flow: replace(t, spikes_routed=0) for flow, t in layer.traffic.items()}
-        return replace(layer, spikes_pos=0, spikes_neg=0, events=0,
-                       other_adds=max(layer.other_adds - reset_adds, 0),
-                       other_mults=max(layer.other_mults - reset_mults, 0),
-                       neuron_ops=max(layer.neuron_ops - reset_adds - reset_mults, 0), traffic=traffic,
-                       steps=())
-    if layer.acs > 0 and layer.input_nnz > 0 and "event" in layer.traffic:
-        return what_if(layer, 0.0)
-    return layer
+@dataclass(frozen=True)
+class Analysis:
+    """Every spiking run under every selected model: ``rows`` of ``breakeven.csv`` (``columns.BREAKEVEN``)
+    and the ``lines`` of ``breakeven.png`` (runs without spike-driven synaptic layers have none)."""
 
-
-def floor_energy(run: RolloutProfile, model: EnergyModel, ctx: Context) -> Range:
-    """The whole net with no spike at all, pJ per decision (see ``silent``)."""
-    return silent_energy(run, model.info, ctx)
-
-
-def silent_energy(run: RolloutProfile, info: EstimatorInfo, ctx: Context) -> Range:
-    """``run``'s net with no spike at all under estimator ``info`` and ``ctx``, pJ per decision."""
-    quiet = replace(ctx, density=0.0, worst_density=0.0)
-    total = Range.sum(Range.sum(info.function(silent(layer), quiet)[0].values())
-                      for layer in run.result.layers)
-    return total * (1 / run.decisions)
-
-
-def spike_density(run: RolloutProfile) -> float | None:
-    """The measured input density of ``run``'s spike-driven synaptic layers together (None: none)."""
-    layers = [layer for layer in run.result.layers if eligible(layer)]
-    if not layers:
-        return None
-    return sum(lay.input_nnz for lay in layers) / sum(lay.input_numel for lay in layers)
-
-
-def whole_breakeven(ann: Range, floor: Range, measured: Range, density: float) -> dict[str, float | None]:
-    """The whole net's d* at each end (``ENDS``): density x (ann - floor) / (measured - floor)."""
-    return _star(ann, floor, measured, density)
-
-
-def _star(ann: Range, floor: Range, measured: Range, density: float) -> dict[str, float | None]:
-    stars: dict[str, float | None] = {}
-    for end in ENDS:
-        rise = getattr(measured, end) - getattr(floor, end)
-        stars[end] = density * (getattr(ann, end) - getattr(floor, end)) / rise if rise > 0 else None
-    return stars
+    rows: list[dict[str, Any]]
+    lines: list[NetLines]
 
 
 def _verdict(star: float | None) -> str:
     return FLAT if star is None else ALWAYS if star >= 1 else NEVER if star <= 0 else EVEN
-
-
-def net_lines(report: EnergyReport, run: RolloutProfile, model: EnergyModel) -> NetLines | None:
-    """The lines of ``run`` under ``model`` (None: no spike-driven synaptic layer)."""
-    layers = [layer for layer in run.result.layers if eligible(layer)]
-    if not layers:
-        return None
-    ctx, info, scale = context(run, model, report.table), model.info, 1 / run.decisions
-    at0 = Range.sum(snn_energy(info, lay, ctx, 0.0) for lay in layers) * scale
-    at1 = Range.sum(snn_energy(info, lay, ctx, 1.0) for lay in layers) * scale
-    counterpart = Range.sum(ann_energy(info, lay, ctx) for lay in layers) * scale
-    own = Range.sum(snn_energy(info, lay, ctx, lay.input_nnz / lay.input_numel) for lay in layers) * scale
-    density = sum(lay.input_nnz for lay in layers) / sum(lay.input_numel for lay in layers)
-    slope = at1.central - at0.central
-    star = (counterpart.central - at0.central) / slope if slope > 0 else None
-    floor, measured = floor_energy(run, model, ctx), report.of(run, model).total
-    ann = report.of(report.reference, model).total if report.reference is not None else None
-    whole = _star(ann, floor, measured, density)["central"] if ann is not None else None
-    return NetLines(run.name, model.spec, density, at0, at1, own, counterpart, floor, measured, ann, star,
-                    whole)
 
 
 def _span(stars: dict[str, float | None]) -> tuple[float | None, float | None]:
@@ -149,39 +88,55 @@ def _span(stars: dict[str, float | None]) -> tuple[float | None, float | None]:
     return min(ends, default=None), max(ends, default=None)
 
 
-def breakeven_rows(report: EnergyReport) -> list[dict[str, Any]]:
-    """Rows of ``breakeven.csv`` (``columns.BREAKEVEN``) for every spiking run and selected model."""
+def _one(report: EnergyReport, run: RolloutProfile, model: EnergyModel) -> tuple[list[dict[str, Any]],
+                                                                                NetLines | None]:
+    """The rows and the lines of ``run`` under ``model``, from one engine report."""
+    found = breakeven_report(run.result, model.info, context(run, model, report.table))
+    scale = 1 / run.decisions
+    rows = [_row(run, model, row.layer, COUNTERPART, row.density, row.breakeven, row.low, row.high,
+                 row.verdict, row.snn_pj * scale, row.ann_pj * scale, row.at0_pj * scale)
+            for row in found.rows]
+    net = found.net
+    if net is None:
+        return rows, None
+    at0, at1, counterpart = net.at0_pj * scale, net.at1_pj * scale, net.ann_pj * scale
+    slope = at1.central - at0.central
+    star = (counterpart.central - at0.central) / slope if slope > 0 else None
+    floor, measured = found.floor * scale, report.of(run, model).total
+    ann = report.of(report.reference, model).total if report.reference is not None else None
+    stars = whole_net(ann, floor, measured, net.density) if ann is not None else None
+    lines = NetLines(run.name, model.spec, net.density, at0, at1, net.snn_pj * scale, counterpart, floor,
+                     measured, ann, star, stars["central"] if stars is not None else None)
+    if stars is not None:
+        low, high = _span(stars)
+        rows.append(_row(run, model, WHOLE, report.reference.name, net.density, stars["central"], low, high,
+                         _verdict(stars["central"]), measured, ann, floor))
+    return rows, lines
+
+
+def analyse(report: EnergyReport) -> Analysis:
+    """``breakeven.csv``'s rows and ``breakeven.png``'s lines of every spiking run and selected model."""
     rows: list[dict[str, Any]] = []
+    lines: list[NetLines] = []
     for run in report.runs:
         if not run.result.neuron_layers:
             continue
         for model in report.models:
-            rows += _model_rows(report, run, model)
-    return rows
+            found, drawn = _one(report, run, model)
+            rows += found
+            if drawn is not None:
+                lines.append(drawn)
+    return Analysis(rows, lines)
 
 
-def _model_rows(report: EnergyReport, run: RolloutProfile, model: EnergyModel) -> list[dict[str, Any]]:
-    found = breakeven(run.result, num_steps=run.num_steps, estimators=[model.estimator], table=report.table,
-                      param_bytes=run.param_bytes, hardware=model.hardware, reuse=model.reuse)
-    found = [row for row in found if row.dataflow == model.dataflow]
-    if not found:
-        return []
-    ctx, info, scale = context(run, model, report.table), model.info, 1 / run.decisions
-    layers = {layer.name: layer for layer in run.result.layers if eligible(layer)}
-    rows = []
-    for row in found:
-        members = list(layers.values()) if row.layer == NET else [layers[row.layer]]
-        floor = Range.sum(snn_energy(info, lay, ctx, 0.0) for lay in members) * scale
-        rows.append(_row(run, model, row.layer, COUNTERPART, row.density, row.breakeven, row.low, row.high,
-                         row.verdict, row.snn_pj * scale, row.ann_pj * scale, floor))
-    if report.reference is not None:
-        lines = net_lines(report, run, model)
-        if lines is not None and lines.ann is not None:
-            stars = _star(lines.ann, lines.floor, lines.measured, lines.density)
-            low, high = _span(stars)
-            rows.append(_row(run, model, WHOLE, report.reference.name, lines.density, stars["central"], low,
-                             high, _verdict(stars["central"]), lines.measured, lines.ann, lines.floor))
-    return rows
+def breakeven_rows(report: EnergyReport) -> list[dict[str, Any]]:
+    """Rows of ``breakeven.csv`` (``columns.BREAKEVEN``) for every spiking run and selected model."""
+    return analyse(report).rows
+
+
+def all_lines(report: EnergyReport) -> list[NetLines]:
+    """The lines of every spiking run under every model (runs without eligible layers left out)."""
+    return analyse(report).lines
 
 
 def _row(run: RolloutProfile, model: EnergyModel, layer: str, versus: str, density: float,
@@ -191,13 +146,6 @@ def _row(run: RolloutProfile, model: EnergyModel, layer: str, versus: str, densi
             "versus": versus, "density": density, "breakeven": star, "breakeven_low": low,
             "breakeven_high": high, "verdict": verdict, "snn_pj": snn.central, "ann_pj": ann.central,
             "floor_pj": floor.central}
-
-
-def all_lines(report: EnergyReport) -> list[NetLines]:
-    """``net_lines`` of every spiking run under every model (runs without eligible layers left out)."""
-    found = (net_lines(report, run, model) for run in report.runs if run.result.neuron_layers
-             for model in report.models)
-    return [lines for lines in found if lines is not None]
 
 
 def summary_of(rows: Sequence[dict[str, Any]], model: str, spec: str) -> dict[str, dict[str, Any]]:

@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from spikeprof.profiler.energy.breakeven import floor_energy, input_density, whole_net
 from spikeprof.profiler.energy.estimators import get_estimator
 from spikeprof.profiler.energy.scenarios import (
     ACCELERATOR,
@@ -25,7 +26,6 @@ from spikeprof.profiler.energy.scenarios import (
     estimator_name,
     scenario_ratio,
 )
-from spikeprof.reporting.energy_breakeven import silent_energy, spike_density, whole_breakeven
 from spikeprof.reporting.energy_models import EnergyModel, EnergyReport
 from spikeprof.reporting.figures import Target, new_figure, save_png
 
@@ -68,9 +68,9 @@ def scenario_row(run: Any, ref: Any, scenario: Scenario) -> dict[str, Any]:
     e_snn, e_ann, shared, independent = scenario_ratio(scenario, snn, ann)
     side = scenario.snn
     ctx = side.context(run.num_steps, run.param_bytes).derive(run.result)
-    floor = silent_energy(run, get_estimator(estimator_name(side)), ctx)
-    density = spike_density(run)
-    d = whole_breakeven(e_ann, floor, e_snn, density)["central"] if density is not None else None
+    floor = floor_energy(run.result, get_estimator(estimator_name(side)), ctx) * (1 / run.decisions)
+    density = input_density(run.result)
+    d = whole_net(e_ann, floor, e_snn, density)["central"] if density is not None else None
     return {
         "model": run.name, "baseline": ref.name, "scenario": scenario.name, "kind": scenario.kind,
         "snn_platform": side.describe(), "ann_platform": scenario.ann.describe(),

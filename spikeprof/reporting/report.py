@@ -30,7 +30,7 @@ from spikeprof.files import atomic_write, atomic_write_text, cell, csv_text, jso
 from spikeprof.profiler import energy
 from spikeprof.profiler.energy.scenarios import Scenario, select_scenarios
 from spikeprof.reporting import columns, energy_figures, figures
-from spikeprof.reporting.energy_breakeven import all_lines, breakeven_rows
+from spikeprof.reporting.energy_breakeven import NetLines, analyse
 from spikeprof.reporting.energy_models import EnergyModel, EnergyReport, energy_report, parse_specs
 from spikeprof.reporting.energy_sensitivity import base_scenario, crossings, plot_sensitivity, sensitivity
 from spikeprof.reporting.energy_tables import (
@@ -149,7 +149,8 @@ def _write_files(
     layers, steps, summary = layer_rows(runs, table), timestep_rows(runs), summary_rows(runs, table)
     extra = summary_energy(report)
     summary = [{**row, **extra[row["model"]]} for row in summary]
-    breakeven = breakeven_rows(report)
+    analysis = analyse(report)
+    breakeven = analysis.rows
     written: list[Path] = []
 
     def text(name: str, content: str) -> None:
@@ -195,7 +196,7 @@ def _write_files(
     text("report.md", markdown_report(summary, layers, table.name, energy_md, unit=report.unit))
     for name, plot in _FIGURES:
         written.append(atomic_write(out / name, lambda handle, plot=plot: plot(handle, runs, table)))
-    written += _energy_figures(out, report)
+    written += _energy_figures(out, report, analysis.lines)
     if verdict:
         written.append(atomic_write(out / "verdict.png", lambda handle: plot_verdict(handle, verdict)))
     if tornadoes:
@@ -204,8 +205,7 @@ def _write_files(
     return written
 
 
-def _energy_figures(out: Path, report: EnergyReport) -> list[Path]:
-    lines = all_lines(report)
+def _energy_figures(out: Path, report: EnergyReport, lines: Sequence[NetLines]) -> list[Path]:
     return [
         atomic_write(out / "energy_per_decision.png",
                      lambda handle: energy_figures.plot_energy_per_decision(handle, report)),

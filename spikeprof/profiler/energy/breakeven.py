@@ -24,6 +24,12 @@ always wins; ``d* <= 0``: it never does; slope 0: no break-even (None). Low / hi
 constant at its low (resp. high) end in both nets, the smaller and the larger of the two (a
 sensitivity, not an interval bound).
 Whole net (``layer = "(net)"``): all such layers together at one common input density.
+
+``breakeven_report`` gives one net's rows under one estimator with the whole net at no spike at all
+(``floor_energy``: every neuron silent, every spike-driven layer at input density 0); ``whole_net``
+the whole net's d* against a given ANN energy, the net's energy taken as linear in d between that
+floor and the measured point (exact for per-event terms; the attention products of two spike tensors
+are quadratic in d, so below the measured density the line overstates them).
 """
 
 from __future__ import annotations
@@ -57,6 +63,8 @@ class BreakEven:
     verdict: str
     snn_pj: Range  # E_snn at the measured density
     ann_pj: Range
+    at0_pj: Range = Range.exact(0.0)  # E_snn with the layers' input density at 0 (the fixed part)
+    at1_pj: Range = Range.exact(0.0)  # at input density 1
 
 
 def eligible(layer: LayerProfile) -> bool:
@@ -147,7 +155,7 @@ def _row(name: str, info: EstimatorInfo, ctx: Context, layers: list[LayerProfile
                else "always wins (d* >= 1)" if central >= 1 else "never wins (d* <= 0)" if central <= 0
                else "breaks even")
     return BreakEven(name, info.name, ctx.dataflow, measured, central, min(ends, default=None),
-                     max(ends, default=None), verdict, snn, ann)
+                     max(ends, default=None), verdict, snn, ann, at0, at1)
 
 
 def _configs(names: Iterable[str] | None) -> list[tuple[EstimatorInfo, str | None]]:
@@ -177,6 +185,74 @@ def breakeven(
         return rows
     for info, flow in _configs(estimators):
         ctx = Context(table, num_steps, flow, hardware, param_bytes, reuse=check_reuse(reuse)).derive(result)
-        rows += [_row(layer.name, info, ctx, [layer]) for layer in layers]
-        rows.append(_row(NET, info, ctx, layers))
+        rows += _rows(info, ctx, layers)
     return rows
+
+
+def _rows(info: EstimatorInfo, ctx: Context, layers: list[LayerProfile]) -> list[BreakEven]:
+    """Each eligible layer's row, then ``NET`` (all of them at one density); none without layers."""
+    if not layers:
+        return []
+    return [*(_row(layer.name, info, ctx, [layer]) for layer in layers), _row(NET, info, ctx, layers)]
+
+
+def input_density(result: ProfileResult) -> float | None:
+    """The measured input spike density of ``result``'s eligible layers together (None: none)."""
+    layers = [layer for layer in result.layers if eligible(layer)]
+    if not layers:
+        return None
+    return sum(lay.input_nnz for lay in layers) / sum(lay.input_numel for lay in layers)
+
+
+def silent(layer: LayerProfile) -> LayerProfile:
+    """``layer`` with no spike anywhere: a neuron emits none (no reset adds, nothing routed); a layer
+    with spike-driven ACs gets input density 0 (``what_if``); any other layer as it is."""
+    if layer.is_neuron:
+        fired = layer.spikes_pos + layer.spikes_neg
+        reset_adds, reset_mults = (c * fired for c in layer.reset_per_spike)
+        traffic = {flow: replace(t, spikes_routed=0) for flow, t in layer.traffic.items()}
+        return replace(layer, spikes_pos=0, spikes_neg=0, events=0,
+                       other_adds=max(layer.other_adds - reset_adds, 0),
+                       other_mults=max(layer.other_mults - reset_mults, 0),
+                       neuron_ops=max(layer.neuron_ops - reset_adds - reset_mults, 0), traffic=traffic,
+                       steps=())
+    if layer.acs > 0 and layer.input_nnz > 0 and "event" in layer.traffic:
+        return what_if(layer, 0.0)
+    return layer
+
+
+def floor_energy(result: ProfileResult, info: EstimatorInfo, ctx: Context) -> Range:
+    """The whole net with no spike at all under ``info`` and ``ctx`` (``silent``), pJ, totals over the run."""
+    quiet = replace(ctx, density=0.0, worst_density=0.0)
+    return Range.sum(Range.sum(info.function(silent(layer), quiet)[0].values()) for layer in result.layers)
+
+
+def whole_net(ann: Range, floor: Range, measured: Range, density: float) -> dict[str, float | None]:
+    """The whole spiking net's d* against an ANN at each end (``ENDS``), energies in one unit: the net's
+    energy taken as linear in d from ``floor`` (d = 0) to ``measured`` (d = ``density``), d* =
+    density x (ann - floor) / (measured - floor); None where it does not grow with d."""
+    stars: dict[str, float | None] = {}
+    for end in ENDS:
+        rise = getattr(measured, end) - getattr(floor, end)
+        stars[end] = density * (getattr(ann, end) - getattr(floor, end)) / rise if rise > 0 else None
+    return stars
+
+
+@dataclass(frozen=True)
+class BreakEvenReport:
+    """One net under one estimator and context: the rows (each eligible layer, then ``NET``) and the
+    whole net with no spike (``floor``), pJ totals over the run; the caller scales per decision."""
+
+    rows: tuple[BreakEven, ...]
+    floor: Range
+
+    @property
+    def net(self) -> BreakEven | None:
+        """The ``NET`` row (all spike-driven layers at one density); None without eligible layers."""
+        return self.rows[-1] if self.rows else None
+
+
+def breakeven_report(result: ProfileResult, info: EstimatorInfo, ctx: Context) -> BreakEvenReport:
+    """``BreakEvenReport`` of ``result`` under ``info`` with the derived context ``ctx``."""
+    layers = [layer for layer in result.layers if eligible(layer)]
+    return BreakEvenReport(tuple(_rows(info, ctx, layers)), floor_energy(result, info, ctx))
