@@ -180,7 +180,8 @@ def sentences(rows: Sequence[dict[str, Any]], crossings: Mapping[str, Sequence[s
         if deployed:
             counts = [f"{words} in {len(chosen)} ({_listed(chosen)})" for verdict, words in _WORDS
                       if (chosen := [row for row in deployed if row["verdict"] == verdict])]
-            parts.append(f"of {len(deployed)} deployment scenarios it " + ", ".join(counts))
+            plural = "s" if len(deployed) > 1 else ""
+            parts.append(f"of {len(deployed)} deployment scenario{plural} it " + ", ".join(counts))
             examples: dict[str, str] = {}
             for choice, a, b in flips(deployed):
                 pair = f"{a['scenario']} {a['verdict']}, {b['scenario']} {b['verdict']}"
