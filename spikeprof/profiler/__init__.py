@@ -61,21 +61,20 @@ numbers it computes are the same up to floating-point rounding.
 
 from __future__ import annotations
 
-import contextlib
 import warnings
 from collections.abc import Mapping
 
-import torch
 from torch import nn
 
 from spikeprof.errors import SpikeprofError, check_choice
-from spikeprof.profiler import frameworks, leaves, optable
+from spikeprof.profiler import frameworks
 from spikeprof.profiler.assemble import Row, layer_profiles
 from spikeprof.profiler.counters import Counters
 from spikeprof.profiler.dispatch import CountingMode
 from spikeprof.profiler.driver import profile_model
 from spikeprof.profiler.result import LayerProfile, ProfileResult, StepProfile, Traffic, UnclassifiedOp
-from spikeprof.profiler.scopes import CallLog, ModuleTable, ScopeStack, ScopeTracker
+from spikeprof.profiler.scopes import CallLog, ModuleTable, NeuronSink, ScopeStack
+from spikeprof.profiler.session import ProfilingSession
 from spikeprof.profiler.spikes import NeuronRecorder, find_neurons
 from spikeprof.profiler.synaptic import OperandClassifier
 from spikeprof.profiler.traffic import ADDRESS_BYTES
@@ -119,7 +118,7 @@ NO_NEURON_WARNING = (
 )
 
 
-class Profiler:
+class Profiler(ProfilingSession):
     """Context manager that profiles ``model``; read the counts with ``result()``."""
 
     def __init__(
@@ -141,80 +140,45 @@ class Profiler:
         # None: "forward", with a check for a hand-stepped model on exit.
         self._check_sequence = sequence is None
         self.sequence = check_choice("sequence", "forward" if sequence is None else sequence, SEQUENCES)
-        self.strict = strict
-        if type(address_bytes) is not int or address_bytes < 0:
-            raise SpikeprofError(f"address_bytes must be a non-negative int, got {address_bytes!r}")
-        self.address_bytes = address_bytes
-        self._op_rules = optable.rule_table(extra_rules)
-        self._table = ModuleTable(model)
-        self._neurons = find_neurons(model, frameworks.check_overrides(neurons))
+        super().__init__(strict=strict, extra_rules=extra_rules, address_bytes=address_bytes)
+        table = ModuleTable(model)
+        found = find_neurons(model, frameworks.check_overrides(neurons))
         if count_inputs is None:  # count tensors are events where the model makes them
-            count_inputs = any(s.kind == "count" or s.framework == "sinabs" for s in self._neurons.values())
+            count_inputs = any(s.kind == "count" or s.framework == "sinabs" for s in found.values())
         self.count_inputs = bool(count_inputs)
-        self._leaf_rules = leaves.leaf_rules(
-            self._table.modules, leaves.module_rule_table(module_rules), set(self._neurons)
-        )
-        self._log = CallLog(len(self._table), self.sequence)
-        self._counters = Counters(len(self._table), outside=self._outside, modules=self._table.modules)
+        self._use_modules(table, found, module_rules)
+        self._log = CallLog(len(table), self.sequence)
+        self._counters = Counters(len(table), outside=self._outside, modules=table.modules)
         self._recorder = NeuronRecorder(
-            self._neurons, self._table.modules, self._table.names, self._counters, self._log,
+            self._neurons, table.modules, table.names, self._counters, self._log,
             frameworks.layout_override(time_layout),
-        )
+        )  # fmt: skip
         self.samples: int | None = None  # set by profile_model: the samples its inputs held
         self.nonfinite_layers: tuple[str, ...] = ()  # layers whose parameters hold NaN / inf
         self._warned_no_neuron = False
-        self._mode: CountingMode | None = None
-        self._tracker: ScopeTracker | None = None
-        self._fastpath: bool | None = None
-        self._active = False
 
-    def _outside(self) -> contextlib.AbstractContextManager:
-        return self._mode.outside() if self._active else contextlib.nullcontext()
-
-    def __enter__(self) -> Profiler:
-        if self._active:
-            raise SpikeprofError("this profiler is already active")
-        scope = ScopeStack()
+    def _classifier(self) -> OperandClassifier:
         classifier = OperandClassifier(self.model.parameters(), counts=self.count_inputs)
         self.nonfinite_layers = tuple(
             name for name, module in zip(self._table.names, self._table.modules, strict=True)
             if any(p.untyped_storage().data_ptr() in classifier.nonfinite
                    for p in module.parameters(recurse=False))
         )
-        if self.nonfinite_layers:
-            warnings.warn(NONFINITE_WARNING.format(layers=", ".join(self.nonfinite_layers[:8])), stacklevel=2)
-        self._mode = CountingMode(
-            scope,
-            self._counters,
-            classifier,
-            names=self._table.names,
-            op_rules=self._op_rules,
-            leaf_rules=self._leaf_rules,
-            strict=self.strict,
-        )
-        self._tracker = ScopeTracker(
-            self._table,
-            self._log,
-            scope,
-            self._neurons,
-            gate=self._mode,
-            leaves=self._leaf_rules,
-            on_neuron_output=self._recorder.record,
-        )
-        self._tracker.attach()
-        self._fastpath = torch.backends.mha.get_fastpath_enabled()
-        torch.backends.mha.set_fastpath_enabled(False)
-        self._mode.__enter__()
-        self._active = True
-        return self
+        if self.nonfinite_layers:  # stacklevel: the user's ``with`` (through ``__enter__``)
+            warnings.warn(NONFINITE_WARNING.format(layers=", ".join(self.nonfinite_layers[:8])), stacklevel=3)
+        return classifier
+
+    def _counting_mode(self, scope: ScopeStack, classifier: OperandClassifier) -> CountingMode:
+        return CountingMode(
+            scope, self._counters, classifier, names=self._table.names, op_rules=self._op_rules,
+            leaf_rules=self._leaf_rules, strict=self.strict,
+        )  # fmt: skip
+
+    def _neuron_sink(self) -> NeuronSink:
+        return self._recorder.record
 
     def __exit__(self, *exc) -> None:
-        try:
-            self._mode.__exit__(*exc)
-        finally:
-            torch.backends.mha.set_fastpath_enabled(self._fastpath)
-            self._tracker.detach()
-            self._active = False
+        super().__exit__(*exc)
         if exc[0] is None and self._check_sequence and self._looks_hand_stepped():
             warnings.warn(MANUAL_LOOP_WARNING.format(forwards=self._log.forwards), stacklevel=2)
 

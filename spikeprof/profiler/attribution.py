@@ -14,7 +14,7 @@ from torch.utils._pytree import tree_flatten
 from spikeprof.profiler.counters import Counters
 from spikeprof.profiler.dispatch import CountingMode
 from spikeprof.profiler.records import SynapticRecord
-from spikeprof.profiler.rules import run as _run
+from spikeprof.profiler.rules import count_nothing as _count_nothing
 
 PHASES = ("online_forward", "target_forward", "loss", "backward", "optimizer")
 _current_node = torch._C._current_autograd_node
@@ -175,8 +175,8 @@ class TrainingMode(CountingMode):
         return self.owners.entries(args, n, layer)
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        handler = self._handlers.get(func)
-        if handler is _run or self.paused:
+        count = self._counts.get(func)
+        if count is _count_nothing or self.paused:
             return func(*args, **kwargs) if kwargs else func(*args)
         stack, owners = self._stack, None
         if stack:
@@ -190,9 +190,7 @@ class TrainingMode(CountingMode):
                 layer = owners.owner(args, self.outside_index)
             else:
                 layer = self.outside_index
-        if handler is None:
-            handler = self._handlers[func] = self._resolve(func)
-        out = handler(func, args, kwargs or {}, layer)
+        out = self._run_counted(func, count, args, kwargs or {}, layer)
         if owners is not None:
             owners.adopt(args, out, layer, self.outside_index)
         return out

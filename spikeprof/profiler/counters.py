@@ -160,7 +160,7 @@ class Counters:
                     f"layer {layer} ({type(self.modules[layer]).__name__}) has steps_per_call={steps!r}; "
                     "it must be a positive int"
                 )
-            op_bytes = (steps * op_bytes[0], *op_bytes[1:])
+            op_bytes = (steps * op_bytes.params, *op_bytes[1:])  # a plain tuple: _replace is slow
         row[_BYTES] += op_bytes[0] + steps * bias_bytes
         row[_BYTES + 1] += op_bytes[1]
         row[_BYTES + 2] += op_bytes[2]

@@ -4,8 +4,10 @@ Modelled on ``torch.utils.flop_counter.FlopCounterMode`` and SpikingJelly's ``op
 a ``TorchDispatchMode`` receives each aten op after autograd, so Python time loops, custom
 autograd spike functions, functional calls (``@``, ``einsum``, SDPA) and stateful modules all
 just work. An op's rule is looked up once per overload, in the rule table (``optable``: the
-``OpOverload`` first, then its overload packet), bound to a handler and cached. Ops without a
-rule: their composite decomposition is counted, else they are listed as unclassified.
+``OpOverload`` first, then its overload packet), bound to a counter and cached. The mode runs
+each op once and hands its rule's counter the arguments and the output: rules only count. Ops
+without a rule: their composite decomposition is run and counted op by op, else they are listed
+as unclassified (``strict``: an error, before the op runs).
 Ops run outside the model's forward (the caller's own tensor code) are not counted.
 
 Modules with a module rule (``leaves``) are counted on entry and the mode stops intercepting
@@ -36,8 +38,13 @@ _stack_pop = torch._C._pop_torch_dispatch_stack
 _stack_push = torch._C._push_on_torch_dispatch_stack
 _any_autocast = torch._C._is_any_autocast_enabled
 _grad_enabled, _set_grad = torch.is_grad_enabled, torch._C._set_grad_enabled
-_run = rules.run
+_count_nothing = rules.count_nothing
 _SKIPPED_IN_NEURON = (rules.ELEMENTWISE, rules.SCALE)
+
+
+def _decompose(args: tuple, kwargs: dict, out, layer: int) -> None:
+    """The marker of an op without a rule that has a composite decomposition: the mode runs that
+    instead of the op, and counts its ops (never called)."""
 
 
 class CountingMode(TorchDispatchMode):
@@ -70,7 +77,7 @@ class CountingMode(TorchDispatchMode):
         self.strict = strict
         self.paused = False
         self.unclassified: dict[tuple[int, str], int] = {}
-        self._handlers: dict[object, rules.Handler] = {}
+        self._counts: dict[object, rules.Count] = {}  # OpOverload -> its counter, bound on first use
         self._popped = False
 
     @classmethod
@@ -172,36 +179,52 @@ class CountingMode(TorchDispatchMode):
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         # The hot path of every op: one dict lookup (keyed by OpOverload) before running it.
-        handler = self._handlers.get(func)
+        count = self._counts.get(func)
         stack = self._stack
-        if handler is _run or self.paused or not stack:  # most ops: views, copies, creation
+        if count is _count_nothing or self.paused or not stack:  # most ops: views, copies, creation
             return func(*args, **kwargs) if kwargs else func(*args)
-        if handler is None:
-            handler = self._handlers[func] = self._resolve(func)
-        return handler(func, args, kwargs or {}, stack[-1])
+        layer, kwargs = stack[-1], kwargs or {}
+        if count is None or count is _decompose:  # the first call of this overload, or a decomposition
+            return self._run_counted(func, count, args, kwargs, layer)
+        # ``_run_counted``'s work inline: one Python call less on every counted op (as many as the
+        # model's arithmetic ops).
+        out = func(*args, **kwargs)
+        count(args, kwargs, out, layer)
+        return out
 
-    def _resolve(self, func) -> rules.Handler:
+    def _run_counted(self, func, count: rules.Count | None, args: tuple, kwargs: dict, layer: int):
+        """Run the op once, then count it on ``layer`` with ``count``, its counter (None: not bound
+        yet); returns the op's output."""
+        if count is None:
+            count = self._counts[func] = self._resolve(func, layer)
+        if count is _decompose:
+            with self:
+                return func.decompose(*args, **kwargs)
+        out = func(*args, **kwargs)
+        count(args, kwargs, out, layer)
+        return out
+
+    def _resolve(self, func, layer: int) -> rules.Count:
+        """The counter of ``func`` from its rule; raises (nothing cached, before the op runs) for an
+        op without a rule or decomposition in strict mode."""
         rule = self.op_rules.get(func)
         if rule is None:
             rule = self.op_rules.get(func._overloadpacket)
         if rule is not None:
-            return rule.handler(self, func)
+            return rule.counter(self, func)
         if torch._C._dispatch_has_kernel_for_dispatch_key(func.name(), "CompositeImplicitAutograd"):
-            return self._decompose
-        return self._unclassified
-
-    def _decompose(self, func, args, kwargs, layer):
-        with self:
-            return func.decompose(*args, **kwargs)
-
-    def _unclassified(self, func, args, kwargs, layer):
+            return _decompose
         qualified = func._overloadpacket._qualified_op_name  # "aten::mm", "mylib::op"
-        name = qualified[6:] if qualified.startswith("aten::") else qualified.replace("::", ".")
         if self.strict:
             raise SpikeprofError(
                 f"op {qualified.replace('::', '.')} in layer {self.names[layer]!r} has no counting rule "
                 "(strict mode)"
             )
-        key = (layer, name)
-        self.unclassified[key] = self.unclassified.get(key, 0) + 1
-        return func(*args, **kwargs)
+        name = qualified[6:] if qualified.startswith("aten::") else qualified.replace("::", ".")
+        unclassified = self.unclassified
+
+        def count_call(args, kwargs, out, layer):
+            key = (layer, name)
+            unclassified[key] = unclassified.get(key, 0) + 1
+
+        return count_call

@@ -45,7 +45,7 @@ import torch
 import torch.nn.functional as F
 
 from spikeprof.profiler.records import SynapticRecord
-from spikeprof.profiler.rules import ELEMENTWISE, SCALE, SOFTMAX, CountContext, Handler, is_unit
+from spikeprof.profiler.rules import ELEMENTWISE, SCALE, SOFTMAX, Count, CountContext, is_unit
 from spikeprof.profiler.synaptic import OperandClassifier, conv_record, matmul_record
 
 
@@ -97,11 +97,10 @@ def weight_grad_record(
 class ConvolutionBackward:
     """``aten.convolution_backward``: input, weight and bias gradients (see the module docstring)."""
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         counters, classifier = ctx.counters, ctx.classifier
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             grad, x, w = args[:3]
             nd = x.dim() - 2
             stride, padding, dilation = (_tuple(v, nd) for v in args[4:7])
@@ -118,22 +117,20 @@ class ConvolutionBackward:
                 counters.add_synaptic(layer, record)
             if mask[2]:
                 counters.add_other(layer, ELEMENTWISE, grad.numel(), 0)
-            return out
 
-        return handle
+        return count
 
 
 class AttentionBackward:
     """The backward ops of fused attention (``(grad_out, query, key, value, ...)``)."""
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         counters, classifier = ctx.counters, ctx.classifier
         names = [a.name for a in func._schema.arguments]
         mask_at = next((names.index(n) for n in ("attn_bias", "attn_mask") if n in names), None)
         mask_name = names[mask_at] if mask_at is not None else None
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             grad_out, q, k, v = args[:4]
             if k.dim() >= 3 and k.shape[-3] != q.shape[-3]:  # grouped-query: repeat the kv heads
                 rep = q.shape[-3] // k.shape[-3]
@@ -158,9 +155,8 @@ class AttentionBackward:
                 mask = args[mask_at]
             if isinstance(mask, torch.Tensor):
                 counters.add_other(layer, ELEMENTWISE, scores, 0)
-            return out
 
-        return handle
+        return count
 
 
 def _entry(value, i: int):
@@ -183,14 +179,13 @@ class Foreach:
     mults: int
     kind: str = "plain"
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         add_other, skip, owners = ctx.counters.add_other, ctx.skip_in_neuron, ctx.element_owners
         adds, mults, kind = self.adds, self.mults, self.kind
         names = [a.name for a in func._schema.arguments]
         factor = {"alpha": "alpha", "value": names[3] if len(names) > 3 else "value"}.get(kind)
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             tensors = args[0]
             rows = owners(args, len(tensors), layer)
             value = kwargs.get(factor, args[3] if kind == "value" and len(args) > 3 else 1)
@@ -202,9 +197,8 @@ class Foreach:
                     extra = 0 if is_unit(_entry(value, i)) else 1
                 if not skip(column):
                     add_other(row, column, adds * n, (mults + extra) * n)
-            return out
 
-        return handle
+        return count
 
 
 @dataclass(frozen=True)
@@ -216,11 +210,10 @@ class FusedAdam:
 
     decoupled: bool
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         add_other, owners, decoupled = ctx.counters.add_other, ctx.element_owners, self.decoupled
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             adds, mults = 5, 6  # elementwise; 2 more mults per element in ``scale``
             if kwargs.get("weight_decay", 0):
                 adds, mults = (adds, mults + 1) if decoupled else (adds + 1, mults + 1)
@@ -230,6 +223,5 @@ class FusedAdam:
             for t, row in zip(params, owners(args, len(params), layer), strict=True):
                 add_other(row, ELEMENTWISE, adds * t.numel(), mults * t.numel())
                 add_other(row, SCALE, 0, 2 * t.numel())
-            return out
 
-        return handle
+        return count

@@ -1,10 +1,16 @@
-"""The records synaptic ops leave for the deferred fold (``synaptic`` makes them, ``counters`` folds them)."""
+"""The records synaptic ops leave for the deferred fold (``synaptic`` makes them, ``counters`` folds them).
+
+Each record is made by keyword (``op_bytes(params=..., ...)``): a field cannot land in another's place.
+"""
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple, TypeVar
 
 import torch
+
+R = TypeVar("R", bound=tuple)
 
 
 class MatmulKey(NamedTuple):
@@ -76,3 +82,22 @@ class SynapticRecord(NamedTuple):
     a_pending: object
     b_pending: object
     traffic: OpBytes
+
+
+def keyword_builder(cls: type[R]) -> Callable[..., R]:
+    """A keyword-only constructor of the NamedTuple ``cls``, generated from ``cls._fields`` (so every
+    field is named, in ``cls``'s order). Calling ``cls(field=...)`` itself is about 2.5x slower: the
+    type call packs the keywords into a dict for the Python-level ``__new__``; this function binds
+    them directly (the hot path makes several records per synaptic op)."""
+    fields = ", ".join(cls._fields)
+    namespace = {"_new": tuple.__new__, "_cls": cls}
+    exec(f"def {cls.__name__}(*, {fields}):\n    return _new(_cls, ({fields},))", namespace)
+    build = namespace[cls.__name__]
+    build.__doc__ = f"A ``{cls.__name__}`` from its fields, by keyword."
+    return build
+
+
+matmul_key = keyword_builder(MatmulKey)
+conv_key = keyword_builder(ConvKey)
+op_bytes = keyword_builder(OpBytes)
+synaptic_record = keyword_builder(SynapticRecord)

@@ -1,8 +1,9 @@
 """Counting rules: small objects that know how to count one aten op, and the cost conventions.
 
-A rule turns an op into counts. ``rule.handler(ctx, func)`` is called once per op overload
-(then cached by the dispatch mode) and returns the handler ``(func, args, kwargs, layer) ->
-output`` that runs the op and records its counts into ``ctx.counters`` for module ``layer``.
+A rule turns an op into counts. ``rule.counter(ctx, func)`` is called once per op overload
+(then cached by the dispatch mode) and returns the counter ``(args, kwargs, out, layer)``: the
+dispatch mode runs the op once, then hands the counter its arguments and output, which it
+records into ``ctx.counters`` for module ``layer``; no rule runs the op itself.
 The built-in table of which aten op gets which rule is ``optable``; users add or override
 entries with ``profile(model, extra_rules={op: rule})`` (see ``as_rule`` for what a rule may be).
 
@@ -62,12 +63,12 @@ from spikeprof.profiler.synaptic import conv_record, matmul_record
 NORM, SOFTMAX, SCALE, NEURON, ELEMENTWISE = "norm", "softmax", "scale", "neuron", "elementwise"
 OTHER_COLUMNS = (NORM, SOFTMAX, SCALE, NEURON, ELEMENTWISE)
 
-Handler = Callable[[Any, tuple, dict, int], Any]
-"""Runs one op ``(func, args, kwargs, layer)`` and records its counts; returns the op's output."""
+Count = Callable[[tuple, dict, Any, int], None]
+"""Records the counts of one op that ran: ``(args, kwargs, out, layer)``."""
 
 
 class CountContext(Protocol):
-    """What a rule's handler needs from the dispatch mode."""
+    """What a rule's counter needs from the dispatch mode."""
 
     counters: Any  # ``counters.Counters``
     classifier: Any  # ``synaptic.OperandClassifier``
@@ -80,9 +81,8 @@ class CountContext(Protocol):
         ...
 
 
-def run(func, args, kwargs, layer):
-    """The handler of a free op: run it, count nothing (the dispatch mode short-cuts it)."""
-    return func(*args, **kwargs)
+def count_nothing(args: tuple, kwargs: dict, out: Any, layer: int) -> None:
+    """The counter of a free op (the dispatch mode short-cuts it: the op just runs)."""
 
 
 def _numel(x) -> int:
@@ -103,8 +103,8 @@ def _first_tensor(args) -> torch.Tensor | None:
 class Free:
     """No arithmetic: the op runs uncounted."""
 
-    def handler(self, ctx: CountContext, func) -> Handler:
-        return run
+    def counter(self, ctx: CountContext, func) -> Count:
+        return count_nothing
 
     def __repr__(self) -> str:
         return "FREE"
@@ -131,22 +131,20 @@ class ElementCost:
                 f"{', '.join(OTHER_COLUMNS)} and basis 'out', 'in' or an argument position"
             )
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         add_other, skip = ctx.counters.add_other, ctx.skip_in_neuron
         column, adds, mults, basis = self.column, self.adds, self.mults, self.basis
         basis_in, position = basis == "in", basis if type(basis) is int else None
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             if not skip(column):
                 if position is not None:
                     n = _numel(args[position]) if len(args) > position else 0
                 else:
                     n = _numel(_first_tensor(args)) if basis_in else _numel(out)
                 add_other(layer, column, adds * n, mults * n)
-            return out
 
-        return handle
+        return count
 
 
 def _factor(args: tuple, kwargs: dict, name: str, position: int):
@@ -174,19 +172,17 @@ class ScaledCost:
     position: int
     column = ELEMENTWISE  # not a field: always this column
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         add_other, skip = ctx.counters.add_other, ctx.skip_in_neuron
         adds, mults, name, position = self.adds, self.mults, self.name, self.position
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             if not skip(ELEMENTWISE):
                 n = _numel(out)
                 extra = 0 if is_unit(_factor(args, kwargs, name, position)) else 1
                 add_other(layer, ELEMENTWISE, adds * n, (mults + extra) * n)
-            return out
 
-        return handle
+        return count
 
 
 @dataclass(frozen=True)
@@ -196,20 +192,18 @@ class ScaleOrElementwise:
     adds: int = 0
     mults: int = 1
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         add_other, skip = ctx.counters.add_other, ctx.skip_in_neuron
         adds, mults = self.adds, self.mults
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             scalar = any(not isinstance(a, torch.Tensor) or a.numel() == 1 for a in args[:2])
             column = SCALE if scalar else ELEMENTWISE
             if not skip(column):
                 n = _numel(out)
                 add_other(layer, column, adds * n, mults * n)
-            return out
 
-        return handle
+        return count
 
 
 LAYER_NORM = ElementCost(NORM, 4, 3)
@@ -226,7 +220,7 @@ class NormCost:
     cost: ElementCost
     eval_cost: ElementCost | None = None
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         add_other = ctx.counters.add_other
         arg_names = [a.name for a in func._schema.arguments]
         flag = next((name for name in ("training", "train", "update") if name in arg_names), None)
@@ -235,16 +229,14 @@ class NormCost:
             training_arg = None
         cost, eval_cost = self.cost, self.eval_cost
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             c = cost
             if training_arg is not None and len(args) > training_arg and not args[training_arg]:
                 c = eval_cost
             n = args[0].numel()
             add_other(layer, c.column, c.adds * n, c.mults * n)
-            return out
 
-        return handle
+        return count
 
 
 @dataclass(frozen=True)
@@ -255,12 +247,11 @@ class Product:
 
     form: str = "mm"
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         counters, classifier = ctx.counters, ctx.classifier
         biased, dot = self.form == "addmm", self.form == "dot"
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             bias_bytes = 0
             if biased:
                 a, b = args[1], args[2]
@@ -281,9 +272,8 @@ class Product:
             if a.dim() == 2:
                 a, b = a.unsqueeze(0), b.unsqueeze(0)
             counters.add_synaptic(layer, matmul_record(a, b, classifier), bias_bytes)
-            return out
 
-        return handle
+        return count
 
 
 MATMUL, ADDMM, DOT = Product("mm"), Product("addmm"), Product("dot")
@@ -292,11 +282,10 @@ MATMUL, ADDMM, DOT = Product("mm"), Product("addmm"), Product("dot")
 class Convolution:
     """``aten.convolution`` (any dimensionality, groups, padding, stride, dilation, transposed)."""
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         counters, classifier = ctx.counters, ctx.classifier
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             x, w, bias, stride, padding, dilation, transposed = args[:7]
             groups = args[8] if len(args) > 8 else kwargs.get("groups", 1)
             record = conv_record(
@@ -306,9 +295,8 @@ class Convolution:
             counters.add_synaptic(layer, record, bias_bytes)
             if bias is not None:
                 counters.add_other(layer, ELEMENTWISE, out.numel(), 0)
-            return out
 
-        return handle
+        return count
 
 
 CONV = Convolution()
@@ -321,11 +309,10 @@ class Attention:
     The softmax output is taken as dense (never a spike tensor). Dropout is not counted.
     """
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         counters, classifier = ctx.counters, ctx.classifier
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             q, k, v = args[:3]
             if k.shape[-3:-2] != q.shape[-3:-2] and k.dim() >= 3:  # grouped-query: repeat kv heads
                 rep = q.shape[-3] // k.shape[-3]
@@ -343,9 +330,8 @@ class Attention:
             positional_mask = args[3] if len(args) > 3 and isinstance(args[3], torch.Tensor) else None
             if kwargs.get("attn_mask", positional_mask) is not None:
                 counters.add_other(layer, ELEMENTWISE, scores, 0)
-            return out
 
-        return handle
+        return count
 
 
 SDPA = Attention()
@@ -360,12 +346,11 @@ class CountFn:
 
     fn: CountsFn
 
-    def handler(self, ctx: CountContext, func) -> Handler:
+    def counter(self, ctx: CountContext, func) -> Count:
         add_other, skip, fn = ctx.counters.add_other, ctx.skip_in_neuron, self.fn
         name = getattr(fn, "__name__", type(fn).__name__)
 
-        def handle(func, args, kwargs, layer):
-            out = func(*args, **kwargs)
+        def count(args, kwargs, out, layer):
             for column, (adds, mults) in (fn(args, kwargs, out) or {}).items():
                 if column not in OTHER_COLUMNS:
                     raise SpikeprofError(
@@ -373,15 +358,14 @@ class CountFn:
                     )
                 if not skip(column):
                     add_other(layer, column, int(adds), int(mults))
-            return out
 
-        return handle
+        return count
 
 
 def as_rule(rule: object):
     """A rule object from what a user passed: one of this module's rule objects (anything with a
-    ``handler(ctx, func)`` method), or a plain callable ``fn(args, kwargs, out)`` (wrapped in ``CountFn``)."""
-    if callable(getattr(rule, "handler", None)):
+    ``counter(ctx, func)`` method), or a plain callable ``fn(args, kwargs, out)`` (wrapped in ``CountFn``)."""
+    if callable(getattr(rule, "counter", None)):
         return rule
     if callable(rule):
         return CountFn(rule)

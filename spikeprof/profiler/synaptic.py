@@ -38,10 +38,17 @@ import torch
 
 from spikeprof.profiler import nonzero
 from spikeprof.profiler.fanout import _lemaire_taps, _mask_coincidences, conv_fanout_map
-from spikeprof.profiler.records import ConvKey, MatmulKey, OpBytes, SynapticRecord
+from spikeprof.profiler.records import (
+    ConvKey,
+    MatmulKey,
+    SynapticRecord,
+    conv_key,
+    matmul_key,
+    op_bytes,
+    synaptic_record,
+)
 
 FLOAT32_EXACT = 2**24  # float32 sums of 0/1 values are exact below this many elements
-_op_bytes = tuple.__new__  # an ``OpBytes`` without the NamedTuple's Python-level __new__ (hot path)
 
 
 def is_spike_tensor(x: torch.Tensor) -> bool:
@@ -184,7 +191,10 @@ def matmul_record(
     ra, pa, fa = _side(a, classifier, (1,) if both else None, True, counts=counts)
     rb, pb, fb = _side(b, classifier, (2,) if both else None, True, counts=counts)
     in_numel = (a.numel() if ra == INPUT else 0) + (b.numel() if rb == INPUT else 0)
-    key = MatmulKey("mm", ra, rb, (batch, m, k, n), fa, fb, _pending_dtype(pa), _pending_dtype(pb), b.device)
+    key = matmul_key(
+        kind="mm", a_role=ra, b_role=rb, shape=(batch, m, k, n), a_form=fa, b_form=fb,
+        a_dtype=_pending_dtype(pa), b_dtype=_pending_dtype(pb), device=b.device,
+    )  # fmt: skip
     b_item = b.element_size()
     a_item = b_item if a is None else a.element_size()
     a_act = a is None or ra == INPUT  # a=None: an activation known by its shape (SDPA's probabilities)
@@ -193,26 +203,26 @@ def matmul_record(
     b_act = rb == INPUT
     params = (0 if a_act else a_bytes) + (0 if b_act else b_bytes)
     dense = batch * m * k * n
-    traffic = _op_bytes(
-        OpBytes,
-        (
-            params,
-            (a_bytes if a_act else 0) + (b_bytes if b_act else 0),
-            batch * m * n * b_item,
-            a_item,
-            b_item,
-            b_item,
-            int(a_act),
-            int(b_act),
-            params,
-            (batch * m * k if a_act else 0) + (b.numel() if b_act else 0),
-            batch * m * n,
-            dense,
-            0,
-            0,
-        ),
+    traffic = op_bytes(
+        params=params,
+        inputs=(a_bytes if a_act else 0) + (b_bytes if b_act else 0),
+        outputs=batch * m * n * b_item,
+        a_item=a_item,
+        b_item=b_item,
+        out_item=b_item,
+        a_act=int(a_act),
+        b_act=int(b_act),
+        params_once=params,
+        in_elems=(batch * m * k if a_act else 0) + (b.numel() if b_act else 0),
+        out_elems=batch * m * n,
+        dense=dense,
+        taps=0,
+        tap_acs=0,
     )
-    return SynapticRecord(key, dense, n, m, in_numel, pa, pb, traffic)
+    return synaptic_record(
+        key=key, dense=dense, a_mult=n, b_mult=m, in_numel=in_numel, a_pending=pa, b_pending=pb,
+        traffic=traffic,
+    )  # fmt: skip
 
 
 def _pending_dtype(p):
@@ -254,24 +264,12 @@ def conv_record(
     rw, aw, fw = _side(w, classifier, None, not both)
     uses_per_weight = x.shape[0] * prod(in_spatial if transposed else out_spatial)
     in_numel = (x.numel() if rx == INPUT else 0) + (w.numel() if rw == INPUT else 0)
-    key = ConvKey(
-        "conv",
-        rx,
-        rw,
-        tuple(x.shape),
-        tuple(w.shape),
-        out_spatial,
-        stride,
-        padding,
-        dilation,
-        bool(transposed),
-        groups,
-        fx,
-        fw,
-        _pending_dtype(ax),
-        _pending_dtype(aw),
-        x.device,
-    )
+    key = conv_key(
+        kind="conv", a_role=rx, b_role=rw, x_shape=tuple(x.shape), w_shape=tuple(w.shape),
+        out_spatial=out_spatial, stride=stride, padding=padding, dilation=dilation,
+        transposed=bool(transposed), groups=groups, a_form=fx, b_form=fw,
+        a_dtype=_pending_dtype(ax), b_dtype=_pending_dtype(aw), device=x.device,
+    )  # fmt: skip
     x_item, w_item = x.element_size(), w.element_size()
     x_bytes, w_bytes = x.numel() * x_item, w.numel() * w_item
     x_act, w_act = rx == INPUT, rw == INPUT
@@ -279,26 +277,26 @@ def conv_record(
     params = (0 if x_act else x_bytes) + (0 if w_act else w_bytes)
     out_elems = x.shape[0] * out_channels * prod(out_spatial)
     taps, tap_acs = _lemaire_taps(tuple(w.shape[2:]), stride, transposed, out_channels_per_group)
-    traffic = _op_bytes(
-        OpBytes,
-        (
-            params,
-            (x_bytes if x_act else 0) + (w_bytes if w_act else 0),
-            out_elems * x_item,
-            x_item,
-            w_item,
-            x_item,
-            int(x_act),
-            int(w_act),
-            params,
-            (x.numel() if x_act else 0) + (w.numel() if w_act else 0),
-            out_elems,
-            dense,
-            taps,
-            tap_acs,
-        ),
+    traffic = op_bytes(
+        params=params,
+        inputs=(x_bytes if x_act else 0) + (w_bytes if w_act else 0),
+        outputs=out_elems * x_item,
+        a_item=x_item,
+        b_item=w_item,
+        out_item=x_item,
+        a_act=int(x_act),
+        b_act=int(w_act),
+        params_once=params,
+        in_elems=(x.numel() if x_act else 0) + (w.numel() if w_act else 0),
+        out_elems=out_elems,
+        dense=dense,
+        taps=taps,
+        tap_acs=tap_acs,
     )
-    return SynapticRecord(key, dense, out_channels_per_group, uses_per_weight, in_numel, ax, aw, traffic)
+    return synaptic_record(
+        key=key, dense=dense, a_mult=out_channels_per_group, b_mult=uses_per_weight, in_numel=in_numel,
+        a_pending=ax, b_pending=aw, traffic=traffic,
+    )  # fmt: skip
 
 
 def _stack(tensors: list[torch.Tensor]) -> torch.Tensor:

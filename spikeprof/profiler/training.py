@@ -67,12 +67,12 @@ import torch
 from torch import nn
 
 from spikeprof.errors import SpikeprofError, check_choice
-from spikeprof.profiler import leaves, optable
 from spikeprof.profiler.assemble import Row, layer_profiles
 from spikeprof.profiler.attribution import PHASES, OwnerMap, PhasedCounters, TrainingMode, label_nodes
 from spikeprof.profiler.frameworks import recognise
 from spikeprof.profiler.result import ProfileResult, UnclassifiedOp
-from spikeprof.profiler.scopes import CallLog, ModuleTable, ScopeStack, ScopeTracker
+from spikeprof.profiler.scopes import CallLog, Labeller, ModuleTable, NeuronSink, ScopeStack
+from spikeprof.profiler.session import ProfilingSession
 from spikeprof.profiler.spikes import NeuronRecorder
 from spikeprof.profiler.synaptic import OperandClassifier
 from spikeprof.profiler.traffic import ADDRESS_BYTES
@@ -98,7 +98,7 @@ class TrainingResult:
         return sum(result.total(column) for result in self.phases.values())
 
 
-class TrainingProfiler:
+class TrainingProfiler(ProfilingSession):
     """Context manager profiling training steps of ``model`` by phase (see the module docstring)."""
 
     def __init__(
@@ -117,12 +117,11 @@ class TrainingProfiler:
                 raise SpikeprofError(f"can only profile a torch.nn.Module, got {what} {type(value).__name__}")
         if optimizer is not None and not isinstance(optimizer, torch.optim.Optimizer):
             raise SpikeprofError(f"optimizer must be a torch.optim.Optimizer, got {type(optimizer).__name__}")
-        if type(address_bytes) is not int or address_bytes < 0:
-            raise SpikeprofError(f"address_bytes must be a non-negative int, got {address_bytes!r}")
-        self.model, self.optimizer, self.strict, self.address_bytes = model, optimizer, strict, address_bytes
-        self._table = table = ModuleTable(model, *([target] if target is not None else []))
+        super().__init__(strict=strict, extra_rules=extra_rules, address_bytes=address_bytes)
+        self.model, self.optimizer = model, optimizer
+        table = ModuleTable(model, *([target] if target is not None else []))
         modules, n = table.modules, len(table)
-        self._outside = n  # the module index of ops outside every module
+        self._outside_index = n  # the module index of ops outside every module
         self._row_names = list(dict.fromkeys(table.names)) + [OUTSIDE]
         index_of_row = {name: r for r, name in enumerate(self._row_names)}
         self._row_of = [index_of_row[name] for name in table.names] + [len(self._row_names) - 1]
@@ -131,19 +130,13 @@ class TrainingProfiler:
             first.setdefault(name, i)
         self._row_module = [first[name] for name in self._row_names[:-1]]  # a module index per row
         row_modules = [modules[i] for i in self._row_module] + [types.SimpleNamespace()]
-        self._neurons = {i: spec for i, m in enumerate(modules) if (spec := recognise(m)) is not None}
-        self._op_rules = optable.rule_table(extra_rules)
-        rule_table = leaves.module_rule_table(module_rules)
-        self._leaf_rules = leaves.leaf_rules(modules, rule_table, set(self._neurons))
+        neurons = {i: spec for i, m in enumerate(modules) if (spec := recognise(m)) is not None}
+        self._use_modules(table, neurons, module_rules)
         self._log = CallLog(n, "forward")
-        self._counters = PhasedCounters(self._row_of, len(self._row_names), row_modules, self._no_count)
+        self._counters = PhasedCounters(self._row_of, len(self._row_names), row_modules, self._outside)
         self._recorder = NeuronRecorder(self._neurons, modules, table.names, self._counters, self._log)
         self._labels: dict = {}
         self._owners: OwnerMap | None = None
-        self._mode: TrainingMode | None = None
-        self._tracker: ScopeTracker | None = None
-        self._fastpath: bool | None = None
-        self._active = False
         self._phase: int | None = None
         rows = len(self._row_names)
         self._calls = [[0] * rows for _ in PHASES]
@@ -152,42 +145,30 @@ class TrainingProfiler:
         self._unclassified: list[dict[tuple[int, str], int]] = [{} for _ in PHASES]
         self._marks: tuple | None = None
 
-    def _no_count(self) -> contextlib.AbstractContextManager:
-        return self._mode.outside() if self._active else contextlib.nullcontext()
-
-    def __enter__(self) -> TrainingProfiler:
-        if self._active:
-            raise SpikeprofError("this profiler is already active")
-        scope = ScopeStack()
-        names = [*self._table.names, OUTSIDE]
+    def _classifier(self) -> OperandClassifier:
         params = (p for m in self._table.modules for p in m._parameters.values() if p is not None)
-        classifier = OperandClassifier(params)
-        self._mode = TrainingMode(
-            scope, self._counters, classifier, names=names, op_rules=self._op_rules,
-            leaf_rules=self._leaf_rules, strict=self.strict, outside=self._outside, labels=self._labels,
+        return OperandClassifier(params)
+
+    def _counting_mode(self, scope: ScopeStack, classifier: OperandClassifier) -> TrainingMode:
+        self._owners = OwnerMap(self._table.modules, self.optimizer)  # read as each session starts
+        return TrainingMode(
+            scope, self._counters, classifier, names=[*self._table.names, OUTSIDE], op_rules=self._op_rules,
+            leaf_rules=self._leaf_rules, strict=self.strict, outside=self._outside_index, labels=self._labels,
         )  # fmt: skip
-        self._owners = OwnerMap(self._table.modules, self.optimizer)
-        self._tracker = ScopeTracker(
-            self._table, self._log, scope, self._neurons, gate=self._mode, leaves=self._leaf_rules,
-            on_neuron_output=self._neuron_output, labeller=self._label,
-        )  # fmt: skip
-        self._tracker.attach()
-        self._fastpath = torch.backends.mha.get_fastpath_enabled()
-        torch.backends.mha.set_fastpath_enabled(False)
-        self._mode.__enter__()
-        self._active = True
-        return self
+
+    def _neuron_sink(self) -> NeuronSink:
+        return self._neuron_output
+
+    def _labeller(self) -> Labeller:
+        return self._label
 
     def __exit__(self, *exc) -> None:
         try:
             if self._phase is not None:
                 self._end_phase()
-            self._mode.__exit__(*exc)
         finally:
-            torch.backends.mha.set_fastpath_enabled(self._fastpath)
-            self._tracker.detach()
             self._labels.clear()
-            self._active = False
+            super().__exit__(*exc)
 
     @contextlib.contextmanager
     def phase(self, name: str) -> Iterator[None]:

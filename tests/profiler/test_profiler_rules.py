@@ -197,3 +197,52 @@ def test_every_op_the_table_names_exists_on_the_pinned_torch_and_none_is_listed_
     monkeypatch.setattr(optable, "_BUILTIN", None)
     with pytest.raises(SpikeprofError, match="lists aten.mm twice"):
         optable.builtin_rules()
+
+
+TALLY_CALLS: list[int] = []
+
+
+@torch.library.custom_op("spikeprof_test::tally", mutates_args=())
+def tally(x: torch.Tensor) -> torch.Tensor:
+    TALLY_CALLS.append(1)
+    return x * 2
+
+
+class Tally(nn.Module):
+    def forward(self, x):
+        return torch.ops.spikeprof_test.tally(x)
+
+
+def _seen_out(args, kwargs, out):
+    assert torch.equal(out, args[0] * 2)  # the counter is handed the op's own output
+    return {"elementwise": (out.numel(), 0)}
+
+
+@pytest.mark.parametrize(
+    "rule",
+    [None, rules.FREE, rules.ElementCost(rules.ELEMENTWISE, 1, 0), rules.ScaleOrElementwise(), _seen_out],
+    ids=["unclassified", "free", "element-cost", "scale-or-elementwise", "callable"],
+)
+def test_the_dispatch_mode_runs_each_op_once_whatever_its_rule(rule):
+    extra = None if rule is None else {torch.ops.spikeprof_test.tally: rule}
+    TALLY_CALLS.clear()
+    result = _run(nn.Sequential(Tally()), torch.ones(2, 3), extra_rules=extra)
+    assert len(TALLY_CALLS) == 1
+    counted = 0 if rule in (None, rules.FREE) else 6
+    assert result.total("elementwise_ops") + result.total("scale_ops") == counted
+
+
+def test_strict_mode_refuses_an_op_without_a_rule_before_it_runs():
+    TALLY_CALLS.clear()
+    with pytest.raises(SpikeprofError, match="spikeprof_test.tally in layer '0' has no counting rule"):
+        _run(nn.Sequential(Tally()), torch.ones(2, 3), strict=True)
+    assert TALLY_CALLS == []
+
+
+def test_a_rule_object_must_offer_a_counter():
+    class RunsTheOpItself:  # a rule written against a handler that ran ``func``: refused, not miscounted
+        def handler(self, ctx, func):
+            return lambda func, args, kwargs, layer: func(*args, **kwargs)
+
+    with pytest.raises(SpikeprofError, match="a counting rule must be a rule object"):
+        profile(nn.Sequential(Tally()), extra_rules={torch.ops.spikeprof_test.tally: RunsTheOpItself()})

@@ -257,3 +257,21 @@ def test_phases_are_checked_and_ops_outside_every_phase_are_not_counted():
     with pytest.raises(SpikeprofError, match="inside the profiler"):
         with prof.phase("loss"):
             pass
+
+
+@pytest.mark.parametrize("kind", ["forward", "training"])
+def test_both_profilers_are_one_session_entered_once_and_left_as_found(kind):
+    from spikeprof.profiler import profile
+    from spikeprof.profiler.session import ProfilingSession
+
+    model = _two_linears()
+    prof = profile(model) if kind == "forward" else profile_training(model)
+    assert isinstance(prof, ProfilingSession)
+    fastpath = torch.backends.mha.get_fastpath_enabled()
+    with prof:
+        assert not torch.backends.mha.get_fastpath_enabled()  # MHA's fused op would hide its products
+        assert all("forward" in m.__dict__ for m in model.modules())
+        with pytest.raises(SpikeprofError, match="already active"):
+            prof.__enter__()
+    assert torch.backends.mha.get_fastpath_enabled() == fastpath
+    assert not any("forward" in m.__dict__ for m in model.modules())
