@@ -77,6 +77,7 @@ def profile_user_models(models, inputs, time_layout, time_steps, out, energy_tab
     out = check_out_folder(out)
     check_unit_folder(out, REPORT_FILES)
     runs = user_runs(models, inputs, time_layout, time_steps, seed)
+    warn_stepped_ann(runs)
     run_info = {"models": list(models), "inputs": str(inputs), "time_layout": time_layout,
                 "time_steps": time_steps, "seed": seed}
     warn_nonfinite(runs)
@@ -86,6 +87,20 @@ def profile_user_models(models, inputs, time_layout, time_steps, out, energy_tab
 
     print_summary(written.summary)
     typer.echo(f"wrote {len(written)} files to {out}")
+
+
+def warn_stepped_ann(runs) -> None:
+    """An ANN beside an SNN that ran over T > 1 time steps per sample is charged T forwards per sample:
+    the energy ratios compare against T copies of it. Say so, with the remedy."""
+    if not any(run.variant == "snn" for run in runs):
+        return
+    for run in runs:
+        steps = run.result.forwards  # each call sees every sample of the batch: calls = steps per sample
+        if run.variant == "ann" and steps > 1:
+            typer.echo(f"warning: {run.name} has no spiking neuron but ran over {steps} time steps per "
+                       f"sample (the inputs' time axis), so the ratios compare against {steps} "
+                       "forwards of it; for a one-forward ANN baseline define run(model, inputs) in its "
+                       "file and call the model once per sample", err=True)
 
 
 def warn_nonfinite(runs) -> None:

@@ -192,3 +192,29 @@ def test_a_newcomers_commands_work_in_a_fresh_folder(user_files, monkeypatch):
     assert again.exit_code == 0, again.output
     other = _cli("check", "--model", spec, "--inputs", "x.pt", "--baseline", "b.json", "--seed", "3")
     assert other.exit_code == 2 and "--seed only goes with --write-baseline" in other.output
+
+
+ANN = textwrap.dedent("""
+    import torch
+    from torch import nn
+
+    def build():
+        torch.manual_seed(0)
+        return nn.Sequential(nn.Conv2d(1, 4, 3, padding=1), nn.ReLU(), nn.Flatten(), nn.Linear(4 * 6 * 6, 5))
+""")
+
+
+def test_an_ann_stepped_over_the_time_axis_is_named_and_one_forward_per_sample_is_not(user_files):
+    (user_files / "ann.py").write_text(ANN)
+    (user_files / "ann_once.py").write_text(ANN + "\n\ndef run(model, inputs):\n    model(inputs.mean(0))\n")
+    snn_model = f"{user_files / 'mynet.py'}:build"
+    stepped = _cli("profile", "--model", snn_model, "--model", f"{user_files / 'ann.py'}:build",
+                   "--inputs", user_files / "x.pt", "--out", user_files / "a")
+    assert stepped.exit_code == 0, stepped.output
+    assert "warning: ann has no spiking neuron but ran over 4 time steps per sample" in stepped.output
+    once = _cli("profile", "--model", snn_model, "--model", f"{user_files / 'ann_once.py'}:build",
+                "--inputs", user_files / "x.pt", "--out", user_files / "b")
+    assert once.exit_code == 0, once.output
+    assert "no spiking neuron but ran over" not in once.output
+    rows = list(csv.DictReader((user_files / "b" / "verdict.csv").open()))
+    assert rows and {r["baseline"] for r in rows} == {"ann_once"}
