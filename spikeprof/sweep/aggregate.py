@@ -15,8 +15,10 @@ the same bytes):
 - ``aggregate_layers.csv``: per variant and spiking layer, the layer's spike density (0..1) the
   same way;
 - ``compare.csv``: variant B minus variant A (default TTSA minus SSA) per metric over the seeds
-  both finished: mean difference, its bootstrap interval of the per-seed differences, and
-  whether it excludes 0 (one seed: no interval, empty cells);
+  both finished: mean difference, its bootstrap interval of the per-seed differences, whether it
+  excludes 0 (one seed: no interval, empty cells), and the exact paired sign-flip permutation
+  test's two-sided ``p_value`` beside ``p_min``, the smallest p it can reach at that n (2 / 2^n:
+  1/16 = 0.0625 at 5 seeds, so p < 0.05 cannot happen there); columns: :data:`COMPARE`;
 - the figures of :mod:`spikeprof.sweep.plots`.
 
 A trial file that exists but cannot be used (not UTF-8, not CSV / JSON, a truncated ``trial.json``,
@@ -36,6 +38,7 @@ import numpy as np
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.files import atomic_write_text, csv_text, read_csv, read_json
+from spikeprof.reporting.columns import Column, names
 from spikeprof.sweep import stats
 from spikeprof.sweep.grid import SweepSpec, Trial, read_spec, trial_folder
 from spikeprof.sweep.trial import EVALUATE_CSV, PROFILE, TRIAL_JSON
@@ -54,8 +57,28 @@ COMPARE_METRICS = ("return_mean", "crash_rate", "density_mean", "density_max")
 AGGREGATE_COLUMNS = ("variant", "metric", "n", "seeds", "mean", "mean_ci_low", "mean_ci_high", "iqm",
                      "iqm_ci_low", "iqm_ci_high", "std", "min", "max")
 LAYER_COLUMNS = ("variant", "layer", "n", "seeds", "mean", "ci_low", "ci_high", "iqm", "min", "max")
-COMPARE_COLUMNS = ("a", "b", "metric", "n", "seeds", "mean_a", "mean_b", "difference", "ci_low", "ci_high",
-                   "excludes_zero")
+#: compare.csv's columns, each with its meaning (differences are in the metric's own unit).
+COMPARE = (
+    Column("a", "variant A, the baseline of the comparison"),
+    Column("b", "variant B; every difference is B - A"),
+    Column("metric", "the sweep.csv column compared"),
+    Column("n", "number of seeds both variants finished (the pairs)"),
+    Column("seeds", "those seeds, space-separated"),
+    Column("mean_a", "mean of A over the paired seeds"),
+    Column("mean_b", "mean of B over the paired seeds"),
+    Column("difference", "mean over the paired seeds of b[s] - a[s]"),
+    Column("ci_low", "lower end of the 95 % stratified bootstrap interval of the per-seed differences "
+                     "(empty for one seed)"),
+    Column("ci_high", "upper end of that interval (empty for one seed)"),
+    Column("excludes_zero", "true when that interval lies entirely above or below 0 (empty for one seed)"),
+    Column("p_value", "two-sided p of the exact paired sign-flip permutation test of the per-seed "
+                      "differences (all 2^n sign assignments; Monte Carlo above 20 seeds); 1 when every "
+                      "difference is 0"),
+    Column("p_min", "the smallest p_value attainable at this n, 2 / 2^n (every seed agrees in sign): "
+                    "1/16 = 0.0625 at n = 5, so p < 0.05 is impossible with 5 seeds; 1 for one seed; "
+                    "1 / (draws + 1) above 20 seeds (Monte Carlo)"),
+)
+COMPARE_COLUMNS = names(COMPARE)
 DEFAULT_PAIR = ("ssa", "ttsa")
 
 
@@ -267,11 +290,15 @@ def _compare_rows(tables: SweepTables) -> list[dict[str, Any]]:
         if diff is None:
             continue
         seeds = sorted(set(by_a) & set(by_b))
+        # The same pairs as the interval; p is reported even for one seed (it is 1 = p_min there),
+        # so a reader sees that one seed cannot reject anything.
+        test = stats.paired_sign_flip(by_a, by_b)
         result.append({"a": a, "b": b, "metric": metric, "n": diff.n, "seeds": " ".join(map(str, seeds)),
                        "mean_a": float(np.mean([by_a[s] for s in seeds])),
                        "mean_b": float(np.mean([by_b[s] for s in seeds])), "difference": diff.value,
                        **({"ci_low": diff.low, "ci_high": diff.high, "excludes_zero": diff.excludes_zero}
-                          if diff.n > 1 else {"ci_low": None, "ci_high": None, "excludes_zero": None})})
+                          if diff.n > 1 else {"ci_low": None, "ci_high": None, "excludes_zero": None}),
+                       "p_value": test.p_value, "p_min": test.p_min})
     return result
 
 
