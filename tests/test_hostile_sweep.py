@@ -185,7 +185,21 @@ def test_the_local_ray_instance_has_no_dashboard_and_a_reaper(monkeypatch):
     from spikeprof.sweep import runner as sweep_runner
 
     calls = {}
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)  # this process has no Ray yet
     monkeypatch.setattr(ray, "init", lambda **kwargs: calls.update(kwargs))
     monkeypatch.setattr(sweep_runner, "start_reaper", lambda: calls.setdefault("reaper", True))
-    sweep_runner.connect(None, 1)
+    assert sweep_runner.connect(None, 1) is True  # started here: the sweep shuts it down
     assert calls["include_dashboard"] is False and calls["reaper"] is True and calls["address"] == "local"
+
+
+def test_a_process_connected_to_ray_already_keeps_its_ray(monkeypatch):
+    ray = pytest.importorskip("ray")
+    from spikeprof.sweep import runner as sweep_runner
+
+    def no_second_ray(**kwargs):
+        raise AssertionError("ray.init called again")
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: True)
+    monkeypatch.setattr(ray, "init", no_second_ray)
+    monkeypatch.setattr(sweep_runner, "start_reaper", no_second_ray)
+    assert sweep_runner.connect(None, 1) is False  # not started here: the sweep leaves it running

@@ -129,7 +129,8 @@ def parse_seeds(text: str, limit: int = MAX_TRIALS) -> tuple[int, ...]:
 
 
 def _short(text: str, limit: int = 60) -> str:
-    """``text`` cut to ``limit`` characters for an error line."""
+    """``text`` on one line (line breaks as spaces), cut to ``limit`` characters for an error line."""
+    text = " ".join(text.splitlines())
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 

@@ -4,11 +4,14 @@ Why Tune and a function trainable: Tune schedules the trials on the cluster's CP
 (``tune.with_resources``), retries a trial that raised *or whose worker process died*
 (``FailureConfig(max_failures)``: a failure of the trial counts, as does a lost actor), and
 reports each trial's start, retry, error and completion to a driver-side callback (the progress
-view). What is finished is not taken from Tune's experiment state (``Tuner.restore``) but from
-the trial folders: each run gives Tune only the trials whose ``trial.json`` is not ``done``, and a
-trial resumes its own training from its last checkpoint, whether Tune retries it within a run
-or a later run starts it again. So a rerun of the same command continues, and a trial folder
-can be moved, copied or deleted to redo it without touching Ray's files.
+view). Each trial reports its final ``trial.json`` (``tune.report`` in
+:func:`~spikeprof.sweep.trial.tune_entry`), so a run's outcome is read from its ``ResultGrid``:
+a result reporting ``done`` finished, one with an error failed, any other was stopped. What was
+finished *before* a run is not taken from Tune's experiment state (``Tuner.restore``) but from
+the trial folders: each run gives Tune only the trials whose ``trial.json`` is not ``done``, and
+a trial resumes its own training from its last checkpoint, whether Tune retries it within a run
+or a later run starts it again. So a rerun of the same command continues, and a trial folder can
+be moved, copied or deleted to redo it without touching Ray's files.
 
 Local (default): ``ray.init(address="local", num_cpus=...)``, a private Ray instance on this
 machine (no dashboard, worker output not forwarded: each trial logs to its folder). Cluster:
@@ -17,6 +20,9 @@ machine (no dashboard, worker output not forwarded: each trial logs to its folde
 folder every node sees at the same path (a shared file system), since the trials write there.
 Ray 2.60 clusters use token authentication: to join one by address, the driver needs
 ``RAY_AUTH_MODE=token`` and the head's token (``~/.ray/auth_token`` or ``RAY_AUTH_TOKEN``).
+A process already connected to Ray (``ray.init`` called before, e.g. in a notebook or a test
+session) keeps its connection: the sweep runs on that Ray (``address`` and ``cpus`` do not apply)
+and leaves it running; otherwise the sweep shuts down the Ray it started or joined.
 
 Ctrl-C: Tune stops the running trials (their training keeps its last checkpoint) and the driver
 writes the tables of what finished; a second Ctrl-C stops at once.
@@ -29,7 +35,7 @@ timeout no setting changes). So the local instance is started with a reaper (:fu
 a small process in its own session that records the driver's descendant processes every 0.5 s and,
 once the driver is gone (its pipe closes), ends those still running (SIGTERM, SIGKILL after 3 s).
 Linux only (it reads /proc); elsewhere the agents may linger up to that minute. A driver stopped
-by SIGTERM or SIGINT in Python shuts Ray down itself (``ray.shutdown`` in :func:`run_trials`).
+by SIGTERM or SIGINT in Python shuts Ray down itself (``ray.shutdown`` in :func:`run_sweep`).
 """
 
 from __future__ import annotations
@@ -46,10 +52,10 @@ from typing import Any
 from spikeprof.errors import SpikeprofError
 from spikeprof.sweep.grid import SweepSpec, Trial, trial_folder
 from spikeprof.sweep.progress import SweepView
-from spikeprof.sweep.trial import FAIL_VARIABLE, describe, is_done, read_status, write_status
+from spikeprof.sweep.trial import describe, is_done, read_status, write_status
 
 #: Variables the trials' processes need (forwarded to Ray workers, also on a cluster).
-FORWARDED = ("SDL_VIDEODRIVER", "MPLBACKEND", "THP_MEM_ALLOC_ENABLE", FAIL_VARIABLE)
+FORWARDED = ("SDL_VIDEODRIVER", "MPLBACKEND", "THP_MEM_ALLOC_ENABLE")
 _QUIET = {"RAY_AIR_NEW_OUTPUT": "0", "TUNE_DISABLE_AUTO_CALLBACK_LOGGERS": "1", "RAY_CHDIR_TO_TRIAL_DIR": "0",
           "RAY_DEDUP_LOGS": "0", "TUNE_WARN_EXCESSIVE_EXPERIMENT_CHECKPOINT_SYNC_THRESHOLD_S": "1e9"}
 
@@ -136,8 +142,11 @@ def start_reaper() -> subprocess.Popen | None:
     return _reaper
 
 
-def connect(address: str | None, cpus: int | None) -> None:
-    """Start the local Ray instance or join the cluster at ``address``; unreachable: SpikeprofError."""
+def connect(address: str | None, cpus: int | None) -> bool:
+    """Start the local Ray instance or join the cluster at ``address``; unreachable: SpikeprofError.
+
+    Returns True when it started or joined Ray (the caller shuts it down), False when this process
+    was connected already (that Ray is used as it is)."""
     if address is not None:
         _check_reachable(address)
     for name, value in _QUIET.items():
@@ -148,15 +157,18 @@ def connect(address: str | None, cpus: int | None) -> None:
         raise SpikeprofError('spikeprof sweep needs Ray Tune: pip install "ray[tune]"') from None
     for name in ("ray", "ray.tune", "ray.train", "ray.data"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
+    if ray.is_initialized():
+        return False
     env_vars = {k: os.environ[k] for k in FORWARDED if k in os.environ}
     common = {"log_to_driver": False, "logging_level": logging.ERROR, "runtime_env": {"env_vars": env_vars}}
     if address is None:
         start_reaper()
         ray.init(address="local", num_cpus=cpus or os.cpu_count() or 1, include_dashboard=False,
                  object_store_memory=200 * 1024**2, **common)
-        return
+        return True
     try:
         ray.init(address=address, **common)
+        return True
     except Exception as exc:  # noqa: BLE001 - Ray raises ConnectionError, RuntimeError, ValueError, ...
         hint = ("; a cluster started by `ray start` uses token authentication: export RAY_AUTH_MODE=token "
                 "(and the head's token in ~/.ray/auth_token or RAY_AUTH_TOKEN)"
@@ -182,8 +194,8 @@ def _check_reachable(address: str, timeout_s: float = 3.0) -> None:
 def run_trials(out: Path, spec: SweepSpec, todo: list[Trial], done_before: list[Trial], *,
                cpus_per_trial: int = 1, max_failures: int = 1, console: Any = None) -> SweepOutcome:
     """Run ``todo`` on the connected Ray (see :func:`connect`) and record the failures in their
-    ``trial.json``; returns what happened. Shuts Ray down at the end."""
-    import ray
+    ``trial.json``; returns what happened, read from Tune's ``ResultGrid`` (each trial reports its
+    final ``trial.json``)."""
     from ray import tune
 
     from spikeprof.sweep.trial import tune_entry
@@ -201,20 +213,22 @@ def run_trials(out: Path, spec: SweepSpec, todo: list[Trial], done_before: list[
             failure_config=tune.FailureConfig(max_failures=max_failures),
             callbacks=[_callback_class()(out, view, max_failures)]),
     )
-    try:
-        with view:
-            results = tuner.fit()
-    finally:
-        ray.shutdown()
+    with view:
+        results = tuner.fit()
     outcome = SweepOutcome(finished_before=[t.name for t in done_before])
-    errors = {}
+    done, errors = set(), {}
     for result in results:
-        if result.config and result.error is not None:
-            t = result.config["sweep"]["trial"]
-            errors[Trial(t["variant"], t["seed"]).name] = result.error
+        if not result.config:
+            continue
+        t = result.config["sweep"]["trial"]
+        name = Trial(t["variant"], t["seed"]).name
+        if result.error is not None:
+            errors[name] = result.error
+        elif (result.metrics or {}).get("status") == "done":
+            done.add(name)
     for trial in todo:
         folder = trial_folder(out, trial)
-        if is_done(folder):
+        if trial.name in done:
             outcome.finished.append(trial.name)
         elif trial.name in errors:
             status = read_status(folder)
@@ -299,11 +313,17 @@ def run_sweep(out: Path, spec: SweepSpec, *, address: str | None = None, cpus: i
         log(f"nothing to do: all {len(done)} trials of {out} are finished")
         outcome = SweepOutcome(finished_before=[t.name for t in done])
         return outcome, (None if (out / "sweep.csv").exists() else aggregate(out, pair))
-    connect(address, cpus)
-    write_spec(out, spec)
-    started = [t.name for t in todo if read_status(trial_folder(out, t))]
-    log(f"{len(spec.trials)} trials: {len(done)} finished, {len(todo)} to run"
-        + (f" ({len(started)} started before: {', '.join(started)})" if started else ""))
-    outcome = run_trials(out, spec, todo, done, cpus_per_trial=cpus_per_trial, max_failures=max_failures,
-                         console=console)
+    owned = connect(address, cpus)
+    try:
+        write_spec(out, spec)
+        started = [t.name for t in todo if read_status(trial_folder(out, t))]
+        log(f"{len(spec.trials)} trials: {len(done)} finished, {len(todo)} to run"
+            + (f" ({len(started)} started before: {', '.join(started)})" if started else ""))
+        outcome = run_trials(out, spec, todo, done, cpus_per_trial=cpus_per_trial,
+                             max_failures=max_failures, console=console)
+    finally:
+        if owned:  # also when stopped by SIGTERM / a second Ctrl-C in Python
+            import ray
+
+            ray.shutdown()
     return outcome, aggregate(out, pair)

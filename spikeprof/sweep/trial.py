@@ -21,10 +21,8 @@ phases it finished, and training continues from the last checkpoint (``train --r
 snapshot is written so that a kill during its writing leaves the previous one (see
 ``spikeprof.rl.snapshot``); one that still cannot be read makes training start over.
 
-**Failure injection, for testing fault tolerance**: the environment variable
-``SPIKEPROF_SWEEP_FAIL`` holds comma-separated ``TRIAL[@PHASE]`` items (``ann-s1``,
-``ttsa-s0@profile``; phase ``train`` by default); a matching trial raises :class:`InjectedFailure`
-at the start of that phase, in every attempt. The sweep forwards the variable to its Ray workers.
+Under Ray Tune, :func:`tune_entry` reports the final ``trial.json`` through ``tune.report``: the
+``ResultGrid`` of the sweep's ``Tuner.fit`` holds each finished trial's status as its metrics.
 """
 
 from __future__ import annotations
@@ -46,11 +44,6 @@ EVALUATE_CSV = "evaluate.csv"
 PROFILE = "profile"
 #: ``evaluate.csv``: the columns ``spikeprof evaluate --out`` writes (crashed as 0/1).
 PHASES = ("train", "evaluate", "profile")
-FAIL_VARIABLE = "SPIKEPROF_SWEEP_FAIL"
-
-
-class InjectedFailure(RuntimeError):
-    """Raised by a trial named in ``SPIKEPROF_SWEEP_FAIL`` (the documented test hook)."""
 
 
 def read_status(folder: Path) -> dict[str, Any]:
@@ -86,11 +79,16 @@ def trained_step(folder: Path) -> int | None:
         return None
 
 
-def tune_entry(config: dict[str, Any]) -> dict[str, Any]:
-    """The function trainable Ray Tune runs: ``config["sweep"]`` = ``{"out", "spec", "trial", "cpus"}``."""
+def tune_entry(config: dict[str, Any]) -> None:
+    """The function trainable Ray Tune runs: ``config["sweep"]`` = ``{"out", "spec", "trial", "cpus"}``.
+
+    Runs the trial and reports its final ``trial.json`` (``tune.report``): the trial's result in
+    the sweep's ``ResultGrid``. A trial that raises reports nothing (Tune records the error)."""
+    from ray import tune
+
     job = config["sweep"]
     spec = SweepSpec.from_json(job["spec"])
-    return run_trial(spec, Trial(**job["trial"]), Path(job["out"]), cpus=int(job["cpus"]))
+    tune.report(run_trial(spec, Trial(**job["trial"]), Path(job["out"]), cpus=int(job["cpus"])))
 
 
 def run_trial(spec: SweepSpec, trial: Trial, out: Path, *, cpus: int = 1) -> dict[str, Any]:
@@ -116,7 +114,6 @@ def run_trial(spec: SweepSpec, trial: Trial, out: Path, *, cpus: int = 1) -> dic
         for phase, work in (("train", _train), ("evaluate", _evaluate), ("profile", _profile)):
             status["phase"] = phase
             write_status(folder, status)
-            _maybe_fail(trial, phase)
             t0 = time.perf_counter()
             if work(spec, trial, folder, cpus):
                 status[f"{phase}_s"] = round(time.perf_counter() - t0, 1)
@@ -211,13 +208,6 @@ def _profile(spec: SweepSpec, trial: Trial, folder: Path, cpus: int) -> bool:
                 "checkpoints": [str(folder / "model.pt")]}
     write_report(folder / PROFILE, [run], resolve_table(None), run_info=run_info)
     return True
-
-
-def _maybe_fail(trial: Trial, phase: str) -> None:
-    for item in os.environ.get(FAIL_VARIABLE, "").split(","):
-        name, _, where = item.strip().partition("@")
-        if name == trial.name and (where or "train") == phase:
-            raise InjectedFailure(f"{FAIL_VARIABLE} asks {trial.name} to fail at its {phase} phase")
 
 
 def _logger(folder: Path):

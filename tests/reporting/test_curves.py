@@ -14,10 +14,12 @@ from spikeprof.reporting.curves import CURVE_COLUMNS
 from spikeprof.reporting.rollouts import profile_rollouts
 
 runner = CliRunner()
-# A real, tiny cpu-preset run: 40 steps, checkpoints and evaluations at 20 and 40, few updates.
-SHORT = ["--env", "highway", "--preset", "cpu", "--seed", "0", "--steps", "40", "--learning-starts", "20",
-         "--train-frequency", "10", "--batch-size", "4", "--eval-every", "20", "--eval-episodes", "1",
-         "--checkpoint-every", "20", "--num-envs", "1", "--no-workers", "--quiet", "--device", "cpu"]
+# A real, tiny cpu-preset run: 20 steps, checkpoints and evaluations at 10 and 20, few updates, a small
+# replay buffer (the preset's 50,000 transitions would hold GBs in the test process).
+SHORT = ["--env", "highway", "--preset", "cpu", "--seed", "0", "--steps", "20", "--learning-starts", "10",
+         "--train-frequency", "5", "--batch-size", "4", "--buffer-size", "50", "--eval-every", "10",
+         "--eval-episodes", "1", "--checkpoint-every", "10", "--num-envs", "1", "--no-workers", "--quiet",
+         "--device", "cpu"]
 
 
 def rows(path) -> list[dict]:
@@ -55,7 +57,7 @@ def test_csv_rows_are_the_eval_rows_of_each_run(trained, curves_out) -> None:
     for folder in trained:
         mine = [r for r in table if r["run"] == folder.name]
         evals = rows(folder / "eval.csv")
-        assert [int(r["step"]) for r in mine] == [int(r["step"]) for r in evals] == [20, 40]
+        assert [int(r["step"]) for r in mine] == [int(r["step"]) for r in evals] == [10, 20]
         assert {r["variant"] for r in mine} == {folder.name.split("-")[0]}
         for got, want in zip(mine, evals, strict=True):
             for column in ("return_mean", "return_std", "crash_per_episode", "crash_per_step", "speed_mean"):
@@ -67,13 +69,13 @@ def test_density_is_measured_per_spiking_checkpoint_and_left_empty_for_ann(train
     table = rows(curves_out / "training_curves.csv")
     density = {int(r["step"]): r["density_mean"] for r in table if r["run"] == ttsa.name}
     saved = sorted(int(p.stem.split("_")[1]) for p in (ttsa / "checkpoints").glob("step_*.pt"))
-    assert sorted(density) == saved == [20, 40]
+    assert sorted(density) == saved == [10, 20]
     assert all(0 < float(d) < 1 for d in density.values())
     assert all(r["density_mean"] == "" for r in table if r["run"] == ann.name)
     # The value is that checkpoint's own profile with the command's seed, not another step's.
-    model, info = checkpoint.load(ttsa / "checkpoints" / "step_0000040.pt")
+    model, info = checkpoint.load(ttsa / "checkpoints" / "step_0000020.pt")
     direct = profile_rollouts(model, name="x", scenario="highway", preset="cpu", episodes=1, seed=0)
-    assert float(density[40]) == pytest.approx(direct.result.density, rel=1e-9)
+    assert float(density[20]) == pytest.approx(direct.result.density, rel=1e-9)
 
 
 def test_writes_both_figures_atomically(curves_out) -> None:

@@ -8,11 +8,9 @@ import csv
 import json
 
 import pytest
-import torch
 from typer.testing import CliRunner
 
-import spikeprof
-from spikeprof import checkpoint, nets
+from spikeprof import checkpoint
 from spikeprof.cli import app
 from spikeprof.cli.profile import DEFAULT_ENERGY_MODELS
 from spikeprof.errors import SpikeprofError
@@ -30,28 +28,19 @@ FP32 = TABLES["fp32"]
 
 
 @pytest.fixture(scope="module")
-def checkpoints(tmp_path_factory):
-    """Untrained ann / ssa / ttsa checkpoints for the cpu preset (real networks, fixed seed)."""
-    folder = tmp_path_factory.mktemp("ckpt")
-    space = spikeprof.make_env("highway", preset="cpu", seed=0).observation_space
-    paths = {}
-    for variant in ("ann", "ssa", "ttsa"):
-        torch.manual_seed(0)
-        model = nets.build(variant, space)
-        paths[variant] = checkpoint.save(folder / f"{variant}.pt", model, scenario="highway", preset="cpu",
-                                         meta={"steps": 0, "seed": 0})
-    return paths
+def checkpoints(untrained_checkpoints):
+    """Untrained ann / ssa / ttsa checkpoints for the cpu preset (the session's: real networks, seed 0)."""
+    return untrained_checkpoints
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory, checkpoints):
-    """One `spikeprof profile` of the three checkpoints with the default estimators and report.md."""
-    out = tmp_path_factory.mktemp("report") / "r"
-    args = [str(checkpoints[v]) for v in ("ann", "ssa", "ttsa")]
-    result = runner.invoke(app, ["profile", *args, "--episodes", str(EPISODES), "--seed", str(SEED),
-                                 "--out", str(out), "--format", "md"])
-    assert result.exit_code == 0, result.output
-    return out, result.stdout
+def report(untrained_report):
+    """One `spikeprof profile` of the three checkpoints with the default estimators and report.md (the
+    session's, shared with the profile tests: episodes and seed checked to be this module's)."""
+    out, stdout = untrained_report
+    run = json.loads((out / "summary.json").read_text())["run"]
+    assert (run["seed"], run["episodes"]) == (SEED, EPISODES)
+    return out, stdout
 
 
 @pytest.fixture(scope="module")

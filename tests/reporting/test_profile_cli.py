@@ -10,8 +10,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-import spikeprof
-from spikeprof import checkpoint, nets
+from spikeprof import checkpoint
 from spikeprof.cli import app
 from spikeprof.reporting import columns
 from spikeprof.reporting.energy_models import DEFAULT_SPECS
@@ -20,23 +19,13 @@ runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def checkpoints(tmp_path_factory):
-    """Untrained ann / ssa / ttsa checkpoints for the cpu preset (real networks, fixed seed)."""
-    folder = tmp_path_factory.mktemp("ckpt")
-    space = spikeprof.make_env("highway", preset="cpu", seed=0).observation_space
-    paths = {}
-    for variant in ("ann", "ssa", "ttsa"):
-        torch.manual_seed(0)
-        model = nets.build(variant, space)
-        paths[variant] = checkpoint.save(
-            folder / f"{variant}.pt", model, scenario="highway", preset="cpu", meta={"steps": 0, "seed": 0}
-        )
-    # The same untrained ANN, recorded as trained on the roundabout (both scenarios share the space).
-    model, _ = checkpoint.load(paths["ann"])
-    paths["ann_roundabout"] = checkpoint.save(
-        folder / "ann-roundabout.pt", model, scenario="roundabout", preset="cpu", meta={"steps": 0, "seed": 0}
-    )
-    return paths
+def checkpoints(tmp_path_factory, untrained_checkpoints):
+    """Untrained ann / ssa / ttsa checkpoints for the cpu preset (the session's: real networks, seed 0),
+    and the same untrained ANN recorded as trained on the roundabout (both scenarios share the space)."""
+    model, _ = checkpoint.load(untrained_checkpoints["ann"])
+    roundabout = checkpoint.save(tmp_path_factory.mktemp("ckpt") / "ann-roundabout.pt", model,
+                                 scenario="roundabout", preset="cpu", meta={"steps": 0, "seed": 0})
+    return {**untrained_checkpoints, "ann_roundabout": roundabout}
 
 
 def with_thresholds(source, target, threshold: float):
@@ -56,15 +45,17 @@ def read_rows(path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def test_profile_writes_every_report_and_the_same_seed_gives_identical_csvs(tmp_path, checkpoints):
-    # Counted in this process (a) or in a worker process beside the rollout (b): the same files.
+def test_profile_writes_every_report_and_the_same_seed_gives_identical_csvs(tmp_path, checkpoints,
+                                                                             untrained_report):
+    # Counted in this process (a) or in a worker process beside the rollout (b, the session's report of
+    # the same checkpoints, episodes and seed): the same files.
+    b, _ = untrained_report
     args = [str(checkpoints[v]) for v in ("ann", "ssa", "ttsa")] + ["--episodes", "1", "--seed", "3"]
-    for name, where in (("a", "--no-overlap"), ("b", "--overlap")):
-        out = ["--out", str(tmp_path / name), "--format", "md"]
-        result = runner.invoke(app, ["profile", *args, *out, where])
-        assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["profile", *args, "--out", str(tmp_path / "a"), "--format", "md",
+                                 "--no-overlap"])
+    assert result.exit_code == 0, result.output
     for csv_name in ("layers.csv", "timesteps.csv", "summary.csv", "energy.csv", "breakeven.csv"):
-        assert (tmp_path / "a" / csv_name).read_bytes() == (tmp_path / "b" / csv_name).read_bytes()
+        assert (tmp_path / "a" / csv_name).read_bytes() == (b / csv_name).read_bytes()
     for png in ("density_per_layer.png", "energy_per_decision.png", "density_over_time.png", "breakeven.png"):
         assert (tmp_path / "a" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "a" / "report.md").is_file()

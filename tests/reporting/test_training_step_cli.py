@@ -1,4 +1,5 @@
-"""`spikeprof profile --training-step` on shipped checkpoints: the option writes and prints one update."""
+"""`spikeprof profile --training-step` on shipped checkpoints: the option writes and prints one update;
+without it, nothing of the kind."""
 
 from __future__ import annotations
 
@@ -33,10 +34,7 @@ def test_training_step_option_writes_phase_rows_and_prints_the_ratio_to_the_ann(
     assert "one training update of ssa-highway" in result.output
 
 
-def test_without_the_option_no_training_step_is_written(tmp_path):
-    out = tmp_path / "report"
-    args = [str(MODELS / "ann-highway.pt"), "--episodes", "1", "--out", str(out)]
-    result = runner.invoke(app, ["profile", *args])
-    assert result.exit_code == 0, result.output
-    assert not (out / "training_step.csv").exists()
-    assert "training update" not in result.output
+def test_without_the_option_no_training_step_is_written(untrained_report):
+    out, printed = untrained_report  # `spikeprof profile` of three checkpoints without --training-step
+    assert (out / "summary.csv").is_file() and not (out / "training_step.csv").exists()
+    assert "training update" not in printed

@@ -21,10 +21,12 @@ from spikeprof.rl.config import DQNConfig
 
 runner = CliRunner()
 RUNS = Path(__file__).resolve().parents[2] / "reports" / "runs"  # run folders made by earlier versions
-# Small but real: the cpu preset's highway env, one update per 2 steps after 30, in-process envs.
-SHORT = ["--env", "highway", "--preset", "cpu", "--seed", "0", "--learning-starts", "30",
-         "--train-frequency", "2", "--eval-every", "40", "--eval-episodes", "1", "--checkpoint-every", "40",
-         "--num-envs", "1", "--no-workers", "--quiet", "--device", "cpu"]
+# Small but real: the cpu preset's highway env, one update of 8 per 2 steps after 10, in-process envs.
+# (A small buffer: the preset's 50,000 transitions would hold GBs in the test process.)
+SHORT = ["--env", "highway", "--preset", "cpu", "--seed", "0", "--learning-starts", "10",
+         "--train-frequency", "2", "--batch-size", "8", "--buffer-size", "100", "--eval-every", "20",
+         "--eval-episodes", "1", "--checkpoint-every", "20", "--num-envs", "1", "--no-workers", "--quiet",
+         "--device", "cpu"]
 
 
 def rows(path) -> list[dict]:
@@ -35,7 +37,7 @@ def rows(path) -> list[dict]:
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "ann"
-    result = runner.invoke(app, ["train", "--variant", "ann", "--steps", "80", "--out", str(out), *SHORT])
+    result = runner.invoke(app, ["train", "--variant", "ann", "--steps", "40", "--out", str(out), *SHORT])
     assert result.exit_code == 0, result.output
     return out
 
@@ -43,64 +45,64 @@ def finished_run(tmp_path_factory):
 def test_short_run_writes_a_loadable_checkpoint_and_both_logs(finished_run) -> None:
     model, info = checkpoint.load(finished_run / "model.pt")
     assert (info["variant"], info["scenario"], info["preset"]) == ("ann", "highway", "cpu")
-    assert info["meta"]["steps"] == 80 and info["meta"]["updates"] == (80 - 30) // 2
+    assert info["meta"]["steps"] == 40 and info["meta"]["updates"] == (40 - 10) // 2
     assert not model.training
     q = model({"bev": torch.zeros(1, 1, 64, 64, dtype=torch.uint8),
                "lidar": torch.zeros(1, 3, 75, 75, dtype=torch.uint8)})
     assert q.shape == (1, 5)
     assert sorted(p.name for p in (finished_run / "checkpoints").iterdir()) == [
-        "step_0000040.pt", "step_0000080.pt"]
+        "step_0000020.pt", "step_0000040.pt"]
     train = rows(finished_run / "train.csv")
     assert train and list(train[0]) == list(run_folder.TRAIN_COLUMNS)
     assert all(1 <= int(r["length"]) <= 30 for r in train)
     assert [int(r["step"]) for r in train] == sorted(int(r["step"]) for r in train)
     assert any(r["loss"] for r in train)  # updates ran and were logged
     evals = rows(finished_run / "eval.csv")
-    assert [int(r["step"]) for r in evals] == [40, 80]
+    assert [int(r["step"]) for r in evals] == [20, 40]
     assert list(evals[0]) == list(run_folder.EVAL_COLUMNS)
     for r in evals:
         assert 0 < float(r["return_mean"]) <= 30 and 0 <= float(r["crash_per_episode"]) <= 1
         assert float(r["crash_per_step"]) <= float(r["crash_per_episode"])
     config = json.loads((finished_run / "config.json").read_text())
-    assert config["variant"] == "ann" and config["dqn"]["total_timesteps"] == 80
+    assert config["variant"] == "ann" and config["dqn"]["total_timesteps"] == 40
 
 
 def test_evaluate_reads_the_trained_checkpoint(finished_run) -> None:
     ckpt = str(finished_run / "model.pt")
     result = runner.invoke(app, ["evaluate", ckpt, "--episodes", "1", "--device", "cpu"])
     assert result.exit_code == 0, result.output
-    assert "return" in result.output and "step 80" in result.output
+    assert "return" in result.output and "step 40" in result.output
 
 
 def test_ctrl_c_checkpoints_and_resume_continues_step_count_and_epsilon(tmp_path) -> None:
     out = tmp_path / "run"
     spec = run_folder.prepare_run(out, variant="ann", scenario="highway", preset="cpu", seed=1, resume=False,
-                           force=False, total_timesteps=100, learning_starts=30, eval_every=40,
+                           force=False, total_timesteps=50, learning_starts=10, eval_every=20,
                            eval_episodes=1, checkpoint_every=1000, num_envs=1, async_envs=False,
-                           train_frequency=2)
+                           train_frequency=2, batch_size=8, buffer_size=100)
 
-    def press_ctrl_c(line: str) -> None:  # the first evaluation (step 40) "presses" Ctrl-C
-        if line.startswith("eval step 40"):
+    def press_ctrl_c(line: str) -> None:  # the first evaluation (step 20) "presses" Ctrl-C
+        if line.startswith("eval step 20"):
             os.kill(os.getpid(), signal.SIGINT)
 
     with pytest.raises(dqn.Interrupted) as stopped:
         dqn.train(spec, out, device="cpu", quiet=True, log=press_ctrl_c)
-    assert stopped.value.step == 40  # stopped at the next step boundary
+    assert stopped.value.step == 20  # stopped at the next step boundary
     state = torch.load(out / "trainer_state.pt", weights_only=True)
-    assert (state["step"], state["updates"]) == (40, (40 - 30) // 2)
-    assert (out / "checkpoints" / "step_0000040.pt").exists()
+    assert (state["step"], state["updates"]) == (20, (20 - 10) // 2)
+    assert (out / "checkpoints" / "step_0000020.pt").exists()
 
     result = runner.invoke(app, ["train", "--out", str(out), "--resume", "--quiet", "--device", "cpu"])
     assert result.exit_code == 0, result.output
     _, info = checkpoint.load(out / "model.pt")
-    assert info["meta"]["steps"] == 100 and info["meta"]["updates"] == (100 - 30) // 2  # counted on
+    assert info["meta"]["steps"] == 50 and info["meta"]["updates"] == (50 - 10) // 2  # counted on
     train = rows(out / "train.csv")
     steps = [int(r["step"]) for r in train]
-    assert steps == sorted(steps) and steps[-1] > 40
+    assert steps == sorted(steps) and steps[-1] > 20
     cfg = spec.dqn
     for r in train:  # epsilon logged at each episode end follows the schedule of the whole run
         assert float(r["epsilon"]) == pytest.approx(cfg.epsilon(int(r["step"]) - 1), abs=1e-4)
-    assert [int(r["step"]) for r in rows(out / "eval.csv")] == [40, 80, 100]
+    assert [int(r["step"]) for r in rows(out / "eval.csv")] == [20, 40, 50]
 
     again = runner.invoke(app, ["train", "--out", str(out), "--resume", "--quiet"])
     assert again.exit_code == 2 and "complete" in again.output
@@ -115,11 +117,11 @@ def test_the_last_snapshot_is_written_once_and_after_the_final_evaluation(tmp_pa
     monkeypatch.setattr(dqn, "evaluate", lambda learner, state, *a: (
         events.append(("eval", state.step)), evaluate(learner, state, *a))[1])
     spec = run_folder.prepare_run(tmp_path / "run", variant="ann", scenario="highway", preset="cpu", seed=0,
-                                  resume=False, force=False, total_timesteps=60, learning_starts=20,
-                                  eval_every=1000, eval_episodes=1, checkpoint_every=20, num_envs=1,
-                                  async_envs=False, train_frequency=2)
+                                  resume=False, force=False, total_timesteps=30, learning_starts=10,
+                                  eval_every=1000, eval_episodes=1, checkpoint_every=10, num_envs=1,
+                                  async_envs=False, train_frequency=2, batch_size=8, buffer_size=100)
     dqn.train(spec, tmp_path / "run", device="cpu", quiet=True, log=lambda _: None)
-    assert events == [("save", 20), ("save", 40), ("eval", 60), ("save", 60)]
+    assert events == [("save", 10), ("save", 20), ("eval", 30), ("save", 30)]
 
 
 @pytest.mark.parametrize("cut", ["after_trainer_state", "before_trainer_state"])
@@ -128,12 +130,12 @@ def test_a_snapshot_cut_short_by_a_kill_still_resumes(tmp_path, cut) -> None:
 
     out = tmp_path / "run"
     spec = run_folder.prepare_run(out, variant="ann", scenario="highway", preset="cpu", seed=1, resume=False,
-                                  force=False, total_timesteps=60, learning_starts=20, eval_every=40,
+                                  force=False, total_timesteps=30, learning_starts=10, eval_every=20,
                                   eval_episodes=1, checkpoint_every=1000, num_envs=1, async_envs=False,
-                                  train_frequency=2)
+                                  train_frequency=2, batch_size=8, buffer_size=100)
 
     def press_ctrl_c(line: str) -> None:
-        if line.startswith("eval step 40"):
+        if line.startswith("eval step 20"):
             os.kill(os.getpid(), signal.SIGINT)
 
     with pytest.raises(dqn.Interrupted):
@@ -146,21 +148,21 @@ def test_a_snapshot_cut_short_by_a_kill_still_resumes(tmp_path, cut) -> None:
         with np.load(replay) as data:
             arrays = dict(data)
         state = json.loads(str(arrays["state"]))
-        arrays["state"] = np.array(json.dumps({**state, "step": 50}))
+        arrays["state"] = np.array(json.dumps({**state, "step": 25}))
         with open(pending, "wb") as handle:
             np.savez(handle, **arrays)
     result = runner.invoke(app, ["train", "--out", str(out), "--resume", "--quiet", "--device", "cpu"])
     assert result.exit_code == 0, result.output
     assert not pending.exists()
     _, info = checkpoint.load(out / "model.pt")
-    assert info["meta"]["steps"] == 60 and info["meta"]["updates"] == (60 - 20) // 2  # counted on
+    assert info["meta"]["steps"] == 30 and info["meta"]["updates"] == (30 - 10) // 2  # counted on
 
 
 def _short_spiking_run(out: Path, async_envs: bool) -> dict:
     spec = run_folder.prepare_run(out, variant="ttsa", scenario="highway", preset="cpu", seed=2, resume=False,
-                                  force=False, total_timesteps=60, learning_starts=20, train_frequency=2,
-                                  eval_every=40, eval_episodes=1, checkpoint_every=1000, num_envs=2,
-                                  async_envs=async_envs, batch_size=4)
+                                  force=False, total_timesteps=40, learning_starts=10, train_frequency=2,
+                                  eval_every=20, eval_episodes=1, checkpoint_every=1000, num_envs=2,
+                                  async_envs=async_envs, batch_size=4, buffer_size=100)
     # One torch thread in both (the default gives the in-process run the workers' cores, and a
     # float sum split over 2 threads rounds differently).
     dqn.train(spec, out, device="cpu", quiet=True, torch_threads=1, log=lambda _: None)
@@ -175,9 +177,9 @@ def test_worker_processes_with_the_actor_thread_give_the_same_run_as_in_process_
     threaded = _short_spiking_run(tmp_path / "workers", async_envs=True)
     inline = _short_spiking_run(tmp_path / "inline", async_envs=False)
     assert threaded["train"] and threaded["train"] == inline["train"]
-    assert [r["step"] for r in threaded["eval"]] == ["40", "60"] and threaded["eval"] == inline["eval"]
+    assert [r["step"] for r in threaded["eval"]] == ["20", "40"] and threaded["eval"] == inline["eval"]
     a, b = threaded["state"], inline["state"]
-    assert a["updates"] == b["updates"] == (60 - 20) // 2
+    assert a["updates"] == b["updates"] == (40 - 10) // 2
     for name, tensor in a["q_net"].items():
         assert torch.equal(tensor, b["q_net"][name]), name
     assert len(a["actor_rng"]) == 1 and all(torch.equal(x, y) for x, y in zip(a["actor_rng"], b["actor_rng"],
@@ -221,13 +223,13 @@ def test_folder_with_a_run_is_refused_and_left_untouched(finished_run) -> None:
 def test_force_replaces_a_run(tmp_path) -> None:
     out = tmp_path / "run"
     args = ["train", "--variant", "dqn-1frame", "--out", str(out), *SHORT]
-    assert runner.invoke(app, [*args, "--steps", "50"]).exit_code == 0
-    assert (out / "checkpoints" / "step_0000040.pt").exists()
-    result = runner.invoke(app, [*args, "--steps", "35", "--force"])
+    assert runner.invoke(app, [*args, "--steps", "25"]).exit_code == 0
+    assert (out / "checkpoints" / "step_0000020.pt").exists()
+    result = runner.invoke(app, [*args, "--steps", "15", "--force"])
     assert result.exit_code == 0, result.output
     _, info = checkpoint.load(out / "model.pt")
-    assert info["meta"]["steps"] == 35
-    assert not (out / "checkpoints" / "step_0000040.pt").exists()  # nothing left over from the old run
+    assert info["meta"]["steps"] == 15
+    assert not (out / "checkpoints" / "step_0000020.pt").exists()  # nothing left over from the old run
 
 
 def train_options() -> dict[str, object]:

@@ -4,31 +4,30 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 
 import numpy as np
 import pytest
-from conftest import TINY, by_key, read_rows, run_cli, snapshot
-from typer.testing import CliRunner
+from conftest import TINY, by_key, invoke, read_rows, snapshot
 
-from spikeprof.cli import app
+from spikeprof.errors import SpikeprofError
+from spikeprof.sweep import runner
 
-VARIANTS, SEEDS, STEPS, EPISODES = ("ssa", "ttsa"), (0, 1), 120, 2
+VARIANTS, SEEDS, STEPS, EPISODES = ("ssa", "ttsa"), (0, 1), 40, 1
 ARGS = ["sweep", "--variants", ",".join(VARIANTS), "--seeds", "0-1", "--steps", str(STEPS),
-        "--checkpoint-every", "60", *TINY]
+        "--checkpoint-every", "20", "--episodes", str(EPISODES), *TINY]
 SWEEP_FILES = ("sweep.json", "sweep.csv", "aggregate.csv", "aggregate_layers.csv", "compare.csv",
                "return_crash.png", "density_per_layer.png", "energy_vs_return.png")
 TRIAL_FILES = ("config.json", "model.pt", "trainer_state.pt", "train.csv", "eval.csv", "evaluate.csv",
-               "trial.json", "trial.log", "checkpoints/step_0000060.pt", "checkpoints/step_0000120.pt",
+               "trial.json", "trial.log", "checkpoints/step_0000020.pt", "checkpoints/step_0000040.pt",
                "profile/layers.csv", "profile/timesteps.csv", "profile/summary.csv", "profile/summary.json",
                "profile/density_per_layer.png")
 
 
 @pytest.fixture(scope="module")
-def sweep(tmp_path_factory):
+def sweep(tmp_path_factory, local_ray):
     out = tmp_path_factory.mktemp("sweeps") / "tiny"
-    result = run_cli(*ARGS, "--out", str(out))
-    assert result.returncode == 0, result.stdout + result.stderr
+    result = invoke(*ARGS, "--out", str(out))
+    assert result.exit_code == 0, result.stdout + result.stderr
     return out, result
 
 
@@ -57,15 +56,18 @@ def test_a_sweep_writes_every_file_for_every_trial(sweep):
     assert "ttsa - ssa return_mean (seeds 0 1)" in result.stdout
 
 
-def test_rerunning_a_finished_sweep_does_nothing_and_says_so(sweep):
+def test_rerunning_a_finished_sweep_does_nothing_and_says_so(sweep, monkeypatch):
     out, _ = sweep
     before = snapshot(out)
-    t0 = time.perf_counter()
-    result = run_cli(*ARGS, "--out", str(out))
-    assert result.returncode == 0, result.stderr
+
+    def no_ray(*args):
+        raise SpikeprofError("Ray was started")
+
+    monkeypatch.setattr(runner, "connect", no_ray)
+    result = invoke(*ARGS, "--out", str(out))
+    assert result.exit_code == 0, result.stdout + result.stderr
     assert f"nothing to do: all 4 trials of {out} are finished" in result.stdout
-    assert time.perf_counter() - t0 < 30  # no Ray started, no trial run
-    assert snapshot(out) == before
+    assert snapshot(out) == before  # no trial run, nothing written
 
 
 def test_aggregated_numbers_equal_a_hand_computation_from_the_trial_csvs(sweep):
@@ -133,10 +135,11 @@ def test_aggregate_recomputes_the_same_bytes_from_the_trial_folders(sweep, tmp_p
     written = {name: (copy / name).read_bytes() for name in SWEEP_FILES[1:]}
     for name in written:
         (copy / name).unlink()
-    result = run_cli("aggregate", str(copy))
-    assert result.returncode == 0, result.stderr
+    result = invoke("aggregate", str(copy))
+    assert result.exit_code == 0, result.stderr
     assert {name: (copy / name).read_bytes() for name in written} == written
-    result = run_cli("aggregate", str(copy), "--compare", "ttsa,ssa")
+    result = invoke("aggregate", str(copy), "--compare", "ttsa,ssa")
+    assert result.exit_code == 0, result.stderr
     row = by_key(read_rows(copy / "compare.csv"), "metric")[("return_mean",)]
     flipped = by_key(read_rows(out / "compare.csv"), "metric")[("return_mean",)]
     assert float(row["difference"]) == pytest.approx(-float(flipped["difference"]))
@@ -149,11 +152,6 @@ def _one_line_error(result) -> str:
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("Error: "), result.stderr
     return lines[0]
-
-
-def invoke(*args: str):
-    """The CLI in this process (bad input is refused before Ray or a trial starts)."""
-    return CliRunner().invoke(app, list(args))
 
 
 @pytest.mark.parametrize(("change", "said"), [
@@ -188,8 +186,8 @@ def test_an_out_holding_another_sweep_is_refused_and_left_untouched(sweep):
     assert "holds a sweep with seeds [0, 1]; a rerun may add seeds, not drop 0" in _one_line_error(
         invoke(*args, "--out", str(out)))
     args = [*ARGS]
-    args[args.index("--steps") + 1] = "240"
-    assert "(dqn total_timesteps 120, not 240)" in _one_line_error(invoke(*args, "--out", str(out)))
+    args[args.index("--steps") + 1] = "80"
+    assert "(dqn total_timesteps 40, not 80)" in _one_line_error(invoke(*args, "--out", str(out)))
     assert snapshot(out) == before
 
 
@@ -207,9 +205,9 @@ def test_a_trial_trains_the_weights_that_train_makes_with_the_same_settings(swee
 
     out, _ = sweep
     spec = prepare_run(tmp_path / "ttsa", variant="ttsa", scenario="highway", preset="cpu", seed=1,
-                       resume=False, force=False, total_timesteps=STEPS, learning_starts=40,
-                       train_frequency=2, batch_size=8, buffer_size=500, eval_every=1000, eval_episodes=1,
-                       num_envs=1, async_envs=False, checkpoint_every=60)
+                       resume=False, force=False, total_timesteps=STEPS, learning_starts=20,
+                       train_frequency=2, batch_size=8, buffer_size=100, eval_every=1000, eval_episodes=1,
+                       num_envs=1, async_envs=False, checkpoint_every=20)
     dqn.train(spec, tmp_path / "ttsa", device="cpu", quiet=True, torch_threads=1, log=lambda line: None)
     alone = torch.load(tmp_path / "ttsa" / "model.pt", weights_only=True)["state_dict"]
     in_sweep = torch.load(out / "trials" / "ttsa-s1" / "model.pt", weights_only=True)["state_dict"]

@@ -1,27 +1,26 @@
 """Fault tolerance of `spikeprof sweep` on a real local Ray: a trial that raises, a worker killed
 mid-training, and the rerun that finishes what failed.
 
-One sweep (ann x seeds 0-2) serves the tests: ``SPIKEPROF_SWEEP_FAIL=ann-s2@evaluate`` (the
-documented test hook) makes ann-s2 raise at its evaluation phase in every attempt, and the test
-kills ann-s1's worker process (SIGKILL) right after its first training checkpoint.
+One sweep (ann x seeds 0-1) serves the tests, with two faults injected from the test
+(:mod:`trial_hooks`, through the trainable the runner hands to Tune): ann-s1 raises at its
+evaluation phase in every attempt, and ann-s0's worker process is SIGKILLed right after its first
+training snapshot (step 20), in its first attempt.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import re
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
-from conftest import TINY, read_rows, run_cli, snapshot
+import trial_hooks
+from conftest import TINY, invoke, read_rows, snapshot
 
-STEPS = 300
-ARGS = ["sweep", "--variants", "ann", "--seeds", "0-2", "--steps", str(STEPS), "--checkpoint-every", "100",
-        "--max-failures", "1", *TINY]
+from spikeprof.sweep import trial as sweep_trial
+
+STEPS = 40
+ARGS = ["sweep", "--variants", "ann", "--seeds", "0-1", "--steps", str(STEPS), "--checkpoint-every", "20",
+        "--episodes", "1", "--max-failures", "1", *TINY]
 
 
 def _status(trial) -> dict:
@@ -29,61 +28,56 @@ def _status(trial) -> dict:
 
 
 @pytest.fixture(scope="module")
-def faulty_sweep(tmp_path_factory):
+def faulty_sweep(tmp_path_factory, local_ray):
     out = tmp_path_factory.mktemp("sweeps") / "faulty"
-    env = {**os.environ, "SPIKEPROF_SWEEP_FAIL": "ann-s2@evaluate"}
-    command = [sys.executable, "-c", "from spikeprof.cli import main; main()", *ARGS, "--out", str(out)]
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    victim = out / "trials" / "ann-s1"
-    deadline = time.monotonic() + 240
-    while not (victim / "trainer_state.pt").exists():  # its first checkpoint (step 100) is written
-        assert proc.poll() is None and time.monotonic() < deadline, "ann-s1 never checkpointed"
-        time.sleep(0.05)
-    killed_pid = _status(victim)["pid"]
-    os.kill(killed_pid, signal.SIGKILL)
-    stdout, stderr = proc.communicate(timeout=300)
-    return out, proc.returncode, stdout, stderr, killed_pid
+    trial_hooks.register()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(sweep_trial, "tune_entry", trial_hooks.wrap(
+            sweep_trial.tune_entry, fail={"ann-s1": "evaluate"}, kill={"ann-s0"}))
+        result = invoke(*ARGS, "--out", str(out))
+    return out, result
 
 
 def test_a_trial_that_raises_is_retried_then_recorded_as_failed_while_the_others_finish(faulty_sweep):
-    out, code, stdout, stderr, _ = faulty_sweep
-    assert code == 1, stdout + stderr
-    assert "1 trials failed: ann-s2" in stderr and "failed: ann-s0" not in stderr
+    out, result = faulty_sweep
+    assert result.exit_code == 1, result.stdout + result.stderr
+    assert "1 trials failed: ann-s1" in result.stderr and "failed: ann-s0" not in result.stderr
     rows = {r["trial"]: r for r in read_rows(out / "sweep.csv")}
-    assert [rows[t]["status"] for t in ("ann-s0", "ann-s1", "ann-s2")] == ["done", "done", "failed"]
-    failed = rows["ann-s2"]
+    assert [rows[t]["status"] for t in ("ann-s0", "ann-s1")] == ["done", "failed"]
+    failed, message = rows["ann-s1"], trial_hooks.failure_message("ann-s1", "evaluate")
     assert failed["attempts"] == "2"  # the first try and one retry (--max-failures 1)
-    assert failed["error"] == ("InjectedFailure: SPIKEPROF_SWEEP_FAIL asks ann-s2 to fail at its evaluate "
-                               "phase")
-    assert "InjectedFailure" in (out / "trials" / "ann-s2" / "error.txt").read_text()
+    assert failed["error"] == f"RuntimeError: {message}"
+    assert message in (out / "trials" / "ann-s1" / "error.txt").read_text()
     assert failed["return_mean"] == ""  # a failed trial brings no numbers
     aggregate = {r["metric"]: r for r in read_rows(out / "aggregate.csv") if r["variant"] == "ann"}
-    assert (aggregate["return_mean"]["n"], aggregate["return_mean"]["seeds"]) == ("2", "0 1")
+    assert (aggregate["return_mean"]["n"], aggregate["return_mean"]["seeds"]) == ("1", "0")
 
 
 def test_a_worker_killed_mid_training_is_retried_and_resumes_from_its_checkpoint(faulty_sweep):
-    out, _, stdout, _, killed_pid = faulty_sweep
-    trial = out / "trials" / "ann-s1"
-    status = _status(trial)
-    assert (status["status"], status["attempts"]) == ("done", 2) and status["pid"] != killed_pid
-    assert "ann-s1 failed: worker lost" in stdout and "retrying" in stdout
-    resumed = re.findall(r"resume from step (\d+)", (trial / "trial.log").read_text())
-    assert len(resumed) == 1 and int(resumed[0]) in (100, 200)  # not from scratch
+    out, result = faulty_sweep
+    trial = out / "trials" / "ann-s0"
+    status, killed = _status(trial), int(trial_hooks.killed_pid_file(out, "ann-s0").read_text())
+    assert (status["status"], status["attempts"]) == ("done", 2) and status["pid"] != killed
+    assert "ann-s0 failed: worker lost" in result.stdout and "retrying" in result.stdout
+    log = (trial / "trial.log").read_text()
+    # Trained from scratch once (attempt 1), then resumed from the snapshot it was killed after.
+    assert re.findall(r"resume from step (\d+)", log) == ["20"] and log.count("start:") == 1
     assert int(read_rows(trial / "eval.csv")[-1]["step"]) == STEPS
     assert sorted(p.name for p in (trial / "checkpoints").iterdir()) == [
-        "step_0000100.pt", "step_0000200.pt", "step_0000300.pt"]
-    assert _status(out / "trials" / "ann-s0")["attempts"] == 1  # the other trial never noticed
+        "step_0000020.pt", "step_0000040.pt"]
+    other = (out / "trials" / "ann-s1" / "trial.log").read_text()  # the other trial never noticed:
+    assert other.count("start: ann-s1") == 1 and "resume" not in other  # it trained once, unbroken
 
 
 def test_a_rerun_retries_only_the_failed_trial_and_skips_its_finished_training(faulty_sweep):
-    out, *_ = faulty_sweep
-    finished = {t: snapshot(out / "trials" / t) for t in ("ann-s0", "ann-s1")}
-    result = run_cli(*ARGS, "--out", str(out))
-    assert result.returncode == 0, result.stdout + result.stderr
-    assert "3 trials: 2 finished, 1 to run (1 started before: ann-s2)" in result.stdout
-    assert {t: snapshot(out / "trials" / t) for t in finished} == finished
-    trial = out / "trials" / "ann-s2"
+    out, _ = faulty_sweep
+    finished = snapshot(out / "trials" / "ann-s0")
+    result = invoke(*ARGS, "--out", str(out))
+    assert result.exit_code == 0, result.stdout + result.stderr
+    assert "2 trials: 1 finished, 1 to run (1 started before: ann-s1)" in result.stdout
+    assert snapshot(out / "trials" / "ann-s0") == finished
+    trial = out / "trials" / "ann-s1"
     assert (_status(trial)["status"], _status(trial)["attempts"]) == ("done", 3)
     log = (trial / "trial.log").read_text()
-    assert log.count("start: ann-s2") == 1 and "resume" not in log  # trained once, in attempt 1
-    assert [r["status"] for r in read_rows(out / "sweep.csv")] == ["done", "done", "done"]
+    assert log.count("start: ann-s1") == 1 and "resume" not in log  # trained once, in attempt 1
+    assert [r["status"] for r in read_rows(out / "sweep.csv")] == ["done", "done"]

@@ -1,5 +1,11 @@
 """Ctrl-C during a real sweep: it stops cleanly (exit 130, workers ended, nothing finished lost) and
-the same command continues every unfinished trial from its last training checkpoint."""
+the same command continues every unfinished trial from its last training checkpoint.
+
+The sweep runs in its own process group, as a terminal's foreground job, with its own local Ray.
+So that Ctrl-C finds both trials training whatever the machine's load, each trial's training
+waits after its first snapshot (step 20) for the interrupt (:mod:`trial_hooks`, installed in that
+process); the rerun is the plain command.
+"""
 
 from __future__ import annotations
 
@@ -11,13 +17,13 @@ import subprocess
 import sys
 import time
 
-from conftest import TINY, read_rows, run_cli
+from conftest import HERE, TINY, invoke, read_rows
 
-STEPS = 1200  # long enough that the interrupt finds both trials still training (400 no longer was:
-# with the faster simulation a trial that started first could reach its evaluation before the other
-# wrote its first snapshot)
-ARGS = ["sweep", "--variants", "ann", "--seeds", "0-1", "--steps", str(STEPS), "--checkpoint-every", "50",
-        *TINY]
+STEPS = 40
+ARGS = ["sweep", "--variants", "ann", "--seeds", "0-1", "--steps", str(STEPS), "--checkpoint-every", "20",
+        "--episodes", "1", *TINY]
+HELD = ("import sys; sys.path.insert(0, sys.argv.pop(1)); import trial_hooks; "
+        "trial_hooks.install(hold={'ann-s0', 'ann-s1'}); from spikeprof.cli import main; main()")
 
 
 def _alive(pid: int) -> bool:
@@ -29,9 +35,9 @@ def _alive(pid: int) -> bool:
         return handle.read().split(")")[-1].split()[0] != "Z"
 
 
-def test_ctrl_c_stops_the_sweep_and_the_same_command_resumes_it(tmp_path):
+def test_ctrl_c_stops_the_sweep_and_the_same_command_resumes_it(tmp_path, local_ray):
     out = tmp_path / "stopped"
-    command = [sys.executable, "-c", "from spikeprof.cli import main; main()", *ARGS, "--out", str(out)]
+    command = [sys.executable, "-c", HELD, str(HERE), *ARGS, "--out", str(out)]
     # Its own process group, as a terminal's foreground job: Ctrl-C reaches the driver and its children.
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
@@ -51,21 +57,12 @@ def test_ctrl_c_stops_the_sweep_and_the_same_command_resumes_it(tmp_path):
         assert not _alive(pid)  # the trial's worker was ended with the sweep
     assert [r["status"] for r in read_rows(out / "sweep.csv")] == ["unfinished", "unfinished"]
 
-    result = run_cli(*ARGS, "--out", str(out))
-    assert result.returncode == 0, result.stdout + result.stderr
+    result = invoke(*ARGS, "--out", str(out))
+    assert result.exit_code == 0, result.stdout + result.stderr
     assert "2 trials: 0 finished, 2 to run (2 started before: ann-s0, ann-s1)" in result.stdout
-    resumed_any = False
     for trial in trials:
         log = (trial / "trial.log").read_text()
-        resumed = re.findall(r"resume from step (\d+)", log)
-        # On a loaded machine one trial may have trained to the end before Ctrl-C reached it; then the
-        # rerun goes straight on to evaluate. Either way no trial starts its training over.
-        assert log.count("start:") == 1, log
-        if resumed:
-            assert len(resumed) == 1 and 50 <= int(resumed[0]) < STEPS, log
-            resumed_any = True
-        else:
-            assert f"eval step {STEPS}" in log, log  # trained to the end before the interrupt
-        assert int(read_rows(trial / "eval.csv")[-1]["step"]) == STEPS
-    assert resumed_any  # the interrupt came while at least one trial was still training
+        assert log.count("start:") == 1, log  # no trial starts its training over
+        assert re.findall(r"resume from step (\d+)", log) == ["20"], log
+        assert [int(r["step"]) for r in read_rows(trial / "eval.csv")] == [STEPS]
     assert [r["status"] for r in read_rows(out / "sweep.csv")] == ["done", "done"]
