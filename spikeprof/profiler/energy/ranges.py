@@ -63,7 +63,7 @@ class Range:
 
     def __add__(self, other: Range | float) -> Range:
         other = _as_range(other)
-        return Range(self.low + other.low, self.central + other.central, self.high + other.high)
+        return _unchecked(self.low + other.low, self.central + other.central, self.high + other.high)
 
     def __radd__(self, other: Range | float) -> Range:  # sum() starts from 0
         return self + other
@@ -71,7 +71,7 @@ class Range:
     def __mul__(self, other: Range | float) -> Range:
         """Times a non-negative count or another (non-negative) Range: endpoint by endpoint."""
         other = _as_range(other)
-        return Range(self.low * other.low, self.central * other.central, self.high * other.high)
+        return _unchecked(self.low * other.low, self.central * other.central, self.high * other.high)
 
     __rmul__ = __mul__
 
@@ -81,24 +81,39 @@ class Range:
             raise SpikeprofError(f"ratio needs a Range denominator, got {other!r}")
         if other.low == 0:
             raise SpikeprofError("ratio of ranges is unbounded: the denominator's low is 0")
-        return Range(self.low / other.high, self.central / other.central, self.high / other.low)
+        return _unchecked(self.low / other.high, self.central / other.central, self.high / other.low)
 
     __truediv__ = ratio
 
     @staticmethod
     def sum(ranges: Iterable[Range | float]) -> Range:
         """The sum of ranges (and non-negative numbers); an empty sum is ``exact(0)``."""
-        total = Range.exact(0.0)
+        total = _ZERO
         for item in ranges:
             total = total + item
         return total
 
 
+def _unchecked(low: float, central: float, high: float) -> Range:
+    """A Range from the arithmetic of valid ones, without ``__post_init__``'s checks: sums, products and
+    quotients of finite non-negative floats stay non-negative, and IEEE rounding is monotone, so
+    ``low <= central <= high`` carries over (this is the hot path of every estimate)."""
+    made = object.__new__(Range)
+    object.__setattr__(made, "low", low)
+    object.__setattr__(made, "central", central)
+    object.__setattr__(made, "high", high)
+    return made
+
+
+_ZERO = Range.exact(0.0)
+
+
 def _as_range(value: Range | float) -> Range:
-    """A Range as is; a non-negative number as an exact Range."""
+    """A Range as is; a non-negative number (checked) as an exact Range."""
     if isinstance(value, Range):
         return value
-    return Range.exact(non_negative(value, "count"))
+    number = non_negative(value, "count")
+    return _unchecked(number, number, number)
 
 
 def as_range(value: object, what: str) -> Range:

@@ -31,9 +31,11 @@ Key = tuple[str, str]  # ("level", name) or ("hardware", field)
 
 
 def constants(ctx: Context) -> dict[Key, Range]:
-    """The shared constants of ``ctx`` with a spread: memory levels' word energies, hardware figures."""
+    """The shared constants of ``ctx`` with a spread that its estimator uses: the memory levels' word
+    energies where the context prices memory traffic (it has a dataflow: only the ``memory``
+    estimators do), the hardware profile's figures where it has one (the chips)."""
     found: dict[Key, Range] = {}
-    for level in ctx.levels:
+    for level in ctx.levels if ctx.dataflow is not None else ():
         if not level.word_energy.is_exact:
             found[("level", level.name)] = level.word_energy
     if ctx.hardware is not None:
