@@ -15,6 +15,11 @@ EXIT_BAD_INPUT = 2
 EXIT_MOVED = 1  # ``check``: a watched value moved (or the gate could not run)
 
 
+def count(n: int, word: str) -> str:
+    """``1 model``, ``8 models``: a count with its noun."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> typer.Exit:
     """Print ``Error: message`` on stderr and return the Exit to raise."""
     typer.echo(f"Error: {message}", err=True)

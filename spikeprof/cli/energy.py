@@ -65,7 +65,7 @@ def _selection() -> Section:
         f"default: {','.join(DEFAULT_SPECS)}",
         "every report file names an estimator this way (energy.csv, breakeven.csv, summary.csv "
         "energy_pj[NAME] / vs_ann[NAME], the figures, report.md); compute-only figures (layerwise "
-        "energy_pj, energy_pj_paper) stay in layers.csv / summary.csv as before",
+        "energy_pj, energy_pj_paper) are in layers.csv / summary.csv",
         "an ANN under memory:event has no spike inputs: every synaptic op falls back to the dense rule, "
         "so it is charged as on a dense accelerator (equal to memory:dense)",
     ])

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from spikeprof.cli._common import EXIT_MOVED, check_out_folder, fail, gate_moved, user_errors
+from spikeprof.cli._common import EXIT_MOVED, check_out_folder, count, fail, gate_moved, user_errors
 from spikeprof.cli.user_model import (
     INPUTS_HELP,
     LAYOUT_HELP,
@@ -281,7 +281,7 @@ def check(
         ]
         if given:
             raise SpikeprofError(
-                f"{', '.join(given)} only go with --write-baseline; check uses the baseline's"
+                f"{', '.join(given)}: only with --write-baseline; check uses the baseline's"
             )
         base = gate.read_baseline(baseline)
         if base.subject != "rollouts":  # before any rollout
@@ -295,7 +295,8 @@ def check(
         specs = ", ".join(model.spec for model in base.energy_models)
         energies = (f", energy models {specs}" if specs else " (this baseline records no energy "
                     "estimators: refresh it with --write-baseline to gate them)")
-        typer.echo(f"OK: {len(runs)} models, {watched} layers within rtol {rtol:g} of {baseline}{energies}")
+        typer.echo(f"OK: {count(len(runs), 'model')}, {count(watched, 'layer')} within rtol {rtol:g} of "
+                   f"{baseline}{energies}")
 
 
 def _run_gate_profiles(checkpoints, env, episodes, seed, device):

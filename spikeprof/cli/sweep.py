@@ -23,6 +23,10 @@ EXIT_INTERRUPTED = 130
 PRINTED_COMPARISONS = ("return_mean", "crash_rate", "density_mean", "density_max", "energy_pj")
 
 
+_MIXED_HELP = ("Accept trials trained by another code version (trial.json's code_version: a hash of the "
+               "training sources and library versions); default: refused, exit 2.")
+
+
 def register(app: typer.Typer) -> None:
     """Add this module's commands to ``app``."""
     app.command()(sweep)
@@ -49,6 +53,7 @@ def sweep(
     max_failures: int = typer.Option(1, "--max-failures", help="Retries of a trial that raised or lost "
                                                                "its worker."),
     compare: str | None = typer.Option(None, "--compare", help=_COMPARE_HELP),
+    allow_mixed_versions: bool = typer.Option(False, "--allow-mixed-versions", help=_MIXED_HELP),
     **hyper: Any,
 ) -> None:
     """Train, evaluate and profile every variant x seed on Ray Tune; tables and plots in --out.
@@ -64,7 +69,8 @@ def sweep(
         spec = make_spec(variants, seeds, env, preset, episodes, episode_seed, **hyper)
         out = check_out_folder(out)
         outcome, tables = run_sweep(out, spec, address=address, cpus=cpus, cpus_per_trial=cpus_per_trial,
-                                    max_failures=max_failures, pair=compare, log=typer.echo)
+                                    max_failures=max_failures, pair=compare, log=typer.echo,
+                                    allow_mixed=allow_mixed_versions)
         if tables is not None:
             _print_tables(tables)
         if outcome.interrupted:
@@ -86,13 +92,15 @@ def aggregate(
         False, "--allow-missing",
         help="Leave out trials whose files cannot be read (named on stderr) and aggregate the rest "
              "(default: a trial that cannot be read is an error, exit 2, and nothing is written)."),
+    allow_mixed_versions: bool = typer.Option(False, "--allow-mixed-versions", help=_MIXED_HELP),
 ) -> None:
     """Recompute sweep.csv, aggregate.csv, aggregate_layers.csv, compare.csv and the plots from the
     trial folders."""
     with user_errors():
         from spikeprof.sweep.aggregate import aggregate as run_aggregate
 
-        tables = run_aggregate(folder, compare, allow_missing=allow_missing)
+        tables = run_aggregate(folder, compare, allow_missing=allow_missing,
+                               allow_mixed=allow_mixed_versions)
         for name, why in tables.left_out.items():
             typer.echo(f"left out: {name}: {why}", err=True)
         if tables.left_out:

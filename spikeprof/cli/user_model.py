@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from spikeprof.cli._common import EXIT_MOVED, check_out_folder, fail, gate_moved
+from spikeprof.cli._common import EXIT_MOVED, check_out_folder, count, fail, gate_moved
 from spikeprof.errors import SpikeprofError
 from spikeprof.files import check_unit_folder
 
@@ -151,7 +151,7 @@ def check_user_models(models, inputs, time_layout, time_steps, baseline, rtol, l
                    f"{', '.join(m.spec for m in specs)}")
         return
     if energy_table is not None or energy_model:
-        raise SpikeprofError("--energy-table and --energy-model only go with --write-baseline; "
+        raise SpikeprofError("--energy-table and --energy-model go only with --write-baseline; "
                              "check uses the baseline's")
     base = gate.read_baseline(baseline)
     if base.subject != "models":
@@ -161,4 +161,5 @@ def check_user_models(models, inputs, time_layout, time_steps, baseline, rtol, l
     refuse_nonfinite(runs, writing=False)
     gate_moved(base, runs, rtol, layer_rtol)
     watched = sum(len(base.models[run.name]["layers"]) for run in runs)
-    typer.echo(f"OK: {len(runs)} models, {watched} layers within rtol {rtol:g} of {baseline}")
+    typer.echo(f"OK: {count(len(runs), 'model')}, {count(watched, 'layer')} within rtol {rtol:g} of "
+                   f"{baseline}")

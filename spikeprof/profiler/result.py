@@ -310,14 +310,18 @@ class ProfileResult:
 
     def to_csv(self, folder, *, per: str | None = None) -> list:
         """Write ``layers.csv`` and ``timesteps.csv`` (``to_frame`` tables, 10 significant digits) into
-        the existing ``folder``, atomically; returns the paths."""
+        ``folder`` (created with its parents), each atomically; returns the paths."""
         from pathlib import Path
 
         from spikeprof.files import atomic_write_text
 
         folder = Path(folder)
-        if not folder.is_dir():
-            raise SpikeprofError(f"not a folder: {folder}")
+        if folder.exists() and not folder.is_dir():
+            raise SpikeprofError(f"{folder} is a file, not a folder")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SpikeprofError(f"cannot create {folder}: {exc.strerror or exc}") from None
         written = []
         for table, name in (("layers", "layers.csv"), ("steps", "timesteps.csv")):
             frame = self.to_frame(table, per=per)

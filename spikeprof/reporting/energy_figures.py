@@ -107,7 +107,7 @@ def _verdict(star: float | None, whole: bool) -> str:
     if star is None:
         return "no break-even (energy does not grow with d)"
     if star >= 1:
-        return f"cheaper at every density (d* {_pct(star)})"
+        return "cheaper at every density (d* above 100 %)" if star > 1 else "cheaper at every density"
     if star <= 0:
         return "never cheaper: its no-spike floor costs more" if whole else "never cheaper"
     return f"d* = {_pct(star)}"

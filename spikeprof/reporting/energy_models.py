@@ -290,7 +290,11 @@ def energy_report(runs: Sequence[RolloutProfile], models: Sequence[EnergyModel],
 def notes(energy: ModelEnergy) -> list[str]:
     """What the reader must know about one figure: the estimate's own notes (e.g. a lower bound) and,
     under the event dataflow, which layers fell back to the dense rule (real-valued inputs)."""
-    lines = list(energy.estimate.notes)
+    unit = getattr(energy.run, "unit", "decision")
+    lines = [line for line in energy.estimate.notes if not line.startswith("lower bound: ")]
+    macs = energy.estimate.counts.get("macs_as_synaptic_ops")
+    if macs:  # the engine's note counts the whole run; the report speaks per decision / sample
+        lines.insert(0, f"lower bound: {macs:g} MACs charged as one synaptic op each (per {unit})")
     if energy.model.dataflow == "event":
         fallback = [layer.name for layer in energy.run.result.layers
                     if layer.traffic.get("event") is not None and layer.traffic["event"].fallback_ops]
@@ -299,8 +303,8 @@ def notes(energy: ModelEnergy) -> list[str]:
                   if layer.name in fallback) / energy.run.decisions
         if fallback and len(fallback) == len(synaptic):
             lines.append(f"every synaptic layer has real-valued inputs: all fall back to the dense rule "
-                         f"({per:g} synaptic ops per decision), i.e. the dense-accelerator figure")
+                         f"({per:g} synaptic ops per {unit}), i.e. the dense-accelerator figure")
         elif fallback:
-            lines.append(f"dense fallback (real-valued inputs, {per:g} synaptic ops per decision): "
-                         + ", ".join(fallback))
+            lines.append(f"dense fallback (real-valued inputs, {per:g} synaptic ops per {unit}) in layers "
+                         + ", ".join(f"'{name}'" for name in fallback))
     return lines

@@ -36,7 +36,7 @@ def crossings(found: Sequence[Tornado]) -> dict[str, list[str]]:
 
 
 def plot_sensitivity(target: Target, found: Sequence[tuple[str, float, list[Bar]]], scenario: Scenario,
-                     baseline: str) -> None:
+                     baseline: str, unit: str = "decision") -> None:
     """One tornado panel per spiking model (bars widest first), log x, the scenario's ratio and 1x."""
     rows = max(len(bars) for _, _, bars in found)
     _, fig = new_figure(4.2 + 4.4 * len(found), 1.9 + 0.36 * rows)
@@ -60,7 +60,7 @@ def plot_sensitivity(target: Target, found: Sequence[tuple[str, float, list[Bar]
         ax.set_xlim(lo / 6, hi * 6)
         ax.set_ylim(-len(bars) + 0.4, 0.6)
         ax.set_title(f"{model} vs {baseline}: {times(base)} (dashed)", fontsize=8)
-        ax.set_xlabel("energy per decision, SNN / ANN (x, log); red line: 1x", fontsize=7)
+        ax.set_xlabel(f"energy per {unit}, SNN / ANN (x, log); red line: 1x", fontsize=7)
         ax.tick_params(axis="x", labelsize=7)
     fig.suptitle(f"Sensitivity of scenario {scenario.name} (SNN on {scenario.snn.describe()}, ANN on "
                  f"{scenario.ann.describe()})\nblue: a shared constant from its low to its high end; "

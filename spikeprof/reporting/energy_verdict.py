@@ -209,7 +209,7 @@ _COLOURS = {"wins": "#2a9d4b", "depends": "#d08c00", "loses": "#c0392b"}
 _KIND_LABEL = {DEPLOYMENT: "", "formula": "formula: ", "same chip": "", ESTIMATOR: "estimator: "}
 
 
-def plot_verdict(target: Target, rows: Sequence[dict[str, Any]]) -> None:
+def plot_verdict(target: Target, rows: Sequence[dict[str, Any]], unit: str = "decision") -> None:
     """One panel per spiking model, one line per scenario (then per estimator): its energy ratio to the
     ANN, the shared-constant range (thick), the conservative one (thin), the central value (dot), 1x."""
     models = list(dict.fromkeys(row["model"] for row in rows))
@@ -241,7 +241,7 @@ def plot_verdict(target: Target, rows: Sequence[dict[str, Any]]) -> None:
         ax.set_xlim(lo / 1.5, hi * 4.0)
         ax.grid(axis="x", alpha=0.3, which="major")
         ax.set_title(f"{model} vs {rows[0]['baseline']}", fontsize=8)
-        ax.set_xlabel("energy per decision, SNN / ANN (x, log)\n< 1x: the spiking net saves energy",
+        ax.set_xlabel(f"energy per {unit}, SNN / ANN (x, log)\n< 1x: the spiking net saves energy",
                       fontsize=7)
         ax.tick_params(axis="x", labelsize=7)
     labels = [f"{_KIND_LABEL.get(kind, kind + ': ')}{name}" for kind, name in positions]

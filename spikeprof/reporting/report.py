@@ -198,10 +198,11 @@ def _write_files(
         written.append(atomic_write(out / name, lambda handle, plot=plot: plot(handle, runs, table)))
     written += _energy_figures(out, report, analysis.lines)
     if verdict:
-        written.append(atomic_write(out / "verdict.png", lambda handle: plot_verdict(handle, verdict)))
+        written.append(atomic_write(out / "verdict.png",
+                                    lambda handle: plot_verdict(handle, verdict, report.unit)))
     if tornadoes:
         written.append(atomic_write(out / "sensitivity.png", lambda handle: plot_sensitivity(
-            handle, tornadoes, base, report.reference.name)))
+            handle, tornadoes, base, report.reference.name, report.unit)))
     return written
 
 

@@ -40,14 +40,14 @@ from spikeprof.errors import SpikeprofError
 from spikeprof.files import atomic_write_text, csv_text, read_csv, read_json
 from spikeprof.reporting.columns import Column, names
 from spikeprof.sweep import stats
-from spikeprof.sweep.grid import SweepSpec, Trial, read_spec, trial_folder
+from spikeprof.sweep.grid import UNKNOWN_VERSION, SweepSpec, Trial, read_spec, trial_folder
 from spikeprof.sweep.trial import EVALUATE_CSV, PROFILE, TRIAL_JSON
 
 SWEEP_COLUMNS = (
     "trial", "variant", "seed", "status", "attempts", "error", "steps", "episodes",
     "return_mean", "return_std", "crash_rate", "crash_per_step", "speed_mean", "length_mean",
     "train_eval_return", "density_mean", "density_max", "dense_macs", "macs", "acs", "other_ops",
-    "train_s", "evaluate_s", "profile_s",
+    "train_s", "evaluate_s", "profile_s", "code_version",
 )
 _FROM_SUMMARY = ("density_mean", "density_max", "dense_macs", "macs", "acs", "other_ops")
 #: What aggregate.csv summarises (then every energy column): behaviour, sparsity, op counts.
@@ -168,6 +168,7 @@ def trial_row(spec: SweepSpec, trial: Trial, folder: Path) -> tuple[dict[str, An
         "status": {"done": "done", "failed": "failed", None: "pending"}.get(state, "unfinished"),
         "attempts": status.get("attempts", 0), "error": status.get("error") if state != "done" else None,
         **{k: status.get(k) for k in ("train_s", "evaluate_s", "profile_s")},
+        "code_version": (status.get("code_version") or UNKNOWN_VERSION) if status else None,
     }
     if state != "done":
         return row, {}
@@ -200,12 +201,13 @@ def trial_row(spec: SweepSpec, trial: Trial, folder: Path) -> tuple[dict[str, An
 
 
 def aggregate(out: Path, pair: str | None = None, *, write: bool = True,
-              allow_missing: bool = False) -> SweepTables:
+              allow_missing: bool = False, allow_mixed: bool = False) -> SweepTables:
     """Read every trial folder of the sweep in ``out``, compute the tables and (``write``) write them.
 
     Every trial file is read before anything is written. One that cannot be read raises a
     SpikeprofError naming it; with ``allow_missing`` that trial is left out instead (status
-    ``unreadable`` in ``sweep.csv``, listed in ``SweepTables.left_out``).
+    ``unreadable`` in ``sweep.csv``, listed in ``SweepTables.left_out``). Finished trials of more than
+    one code version (``code_version`` in ``trial.json``) are refused unless ``allow_mixed``.
     """
     spec = read_spec(out)
     chosen = resolve_pair(spec, pair)
@@ -227,6 +229,15 @@ def aggregate(out: Path, pair: str | None = None, *, write: bool = True,
                            "status": "unreadable", "error": str(exc)}, {}
         energy_columns += [k for k in energy if k not in energy_columns]
         rows.append({**row, **energy})
+    versions: dict[str, list[str]] = {}
+    for row in rows:
+        if row["status"] == "done":
+            versions.setdefault(row["code_version"], []).append(row["trial"])
+    if len(versions) > 1 and not allow_mixed:
+        listed = "; ".join(f"{version}: {', '.join(names)}" for version, names in versions.items())
+        raise SpikeprofError(f"{out}: the finished trials come from {len(versions)} code versions "
+                             f"({listed}); statistics across them would mix code: retrain the odd ones, "
+                             "or pass --allow-mixed-versions")
     tables = SweepTables(spec, rows, energy_columns, [], [], [], chosen, left_out=left_out,
                          layer_rows=layer_rows)
     tables.aggregate = _aggregate_rows(tables)

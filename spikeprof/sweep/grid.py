@@ -219,10 +219,49 @@ def _refuse_other(out: Path, key: str, stored: Any, wanted: Any) -> bool:
 
 
 def write_spec(out: Path, spec: SweepSpec) -> None:
-    """Create ``out`` and ``out/trials`` and write ``sweep.json``."""
+    """Create ``out`` and ``out/trials`` and write ``sweep.json`` with the code versions of its trials
+    (``code_versions``: {version: [trial names]}, trials that recorded none under ``unknown``)."""
     out.mkdir(exist_ok=True)
     (out / TRIALS).mkdir(exist_ok=True)
-    atomic_write_text(out / SWEEP_JSON, json_text(spec.to_json()))
+    versions: dict[str, list[str]] = {}
+    for name, version in trial_versions(out, spec).items():
+        versions.setdefault(version, []).append(name)
+    atomic_write_text(out / SWEEP_JSON, json_text({**spec.to_json(), "code_versions": versions}))
+
+
+UNKNOWN_VERSION = "unknown"  # a trial.json from before trials recorded their code version
+
+
+def trial_versions(out: Path, spec: SweepSpec) -> dict[str, str]:
+    """{trial name: the code version its ``trial.json`` records} for the trials of ``spec`` that
+    started (``unknown`` where a trial recorded none)."""
+    from spikeprof.sweep.trial import read_status
+
+    found = {}
+    for trial in spec.trials:
+        status = read_status(trial_folder(out, trial))
+        if status:
+            found[trial.name] = str(status.get("code_version") or UNKNOWN_VERSION)
+    return found
+
+
+def check_versions(out: Path, spec: SweepSpec, current: str, *, allow_mixed: bool = False) -> None:
+    """Refuse (one-line SpikeprofError) a sweep whose started trials were trained by another code
+    version than ``current`` (``sweep.version.code_version``), unless ``allow_mixed``."""
+    others: dict[str, list[str]] = {}
+    for name, version in trial_versions(out, spec).items():
+        if version != current:
+            others.setdefault(version, []).append(name)
+    if others and not allow_mixed:
+        listed = "; ".join(f"{', '.join(_short_list(names))} by {version}"
+                           for version, names in others.items())
+        raise SpikeprofError(f"{out}: trials were trained by other code ({listed}; this code is "
+                             f"{current}): a sweep does not mix code versions; remove those trial folders "
+                             "to train them again, or pass --allow-mixed-versions")
+
+
+def _short_list(names: list[str], limit: int = 6) -> list[str]:
+    return names if len(names) <= limit else [*names[:limit], f"and {len(names) - limit} more"]
 
 
 def trial_folder(out: Path, trial: Trial) -> Path:

@@ -294,25 +294,29 @@ def _callback_class() -> type:
 
 def run_sweep(out: Path, spec: SweepSpec, *, address: str | None = None, cpus: int | None = None,
               cpus_per_trial: int = 1, max_failures: int = 1, pair: str | None = None,
-              console: Any = None, log: Any = print) -> tuple[SweepOutcome, Any]:
+              console: Any = None, log: Any = print, allow_mixed: bool = False) -> tuple[SweepOutcome, Any]:
     """Check everything, then run the unfinished trials of ``spec`` in ``out`` and aggregate.
 
     Bad input (options, an ``out`` holding another sweep, an unreachable ``address``) raises
     SpikeprofError before anything is written. With every trial finished already, nothing runs
     and nothing is written (the tables are written only if ``sweep.csv`` is missing). Returns the
     outcome and the :class:`~spikeprof.sweep.aggregate.SweepTables` (None when nothing was written).
+    Trials trained by another code version (``sweep.version``) are refused unless ``allow_mixed``.
     """
     from spikeprof.sweep.aggregate import aggregate, resolve_pair
-    from spikeprof.sweep.grid import check_folder, write_spec
+    from spikeprof.sweep.grid import check_folder, check_versions, write_spec
+    from spikeprof.sweep.version import code_version
 
     check_resources(cpus, cpus_per_trial, max_failures, address)
     resolve_pair(spec, pair)
     check_folder(out, spec)
+    check_versions(out, spec, code_version(), allow_mixed=allow_mixed)
     done, todo = split_grid(out, spec)
     if not todo:
         log(f"nothing to do: all {len(done)} trials of {out} are finished")
         outcome = SweepOutcome(finished_before=[t.name for t in done])
-        return outcome, (None if (out / "sweep.csv").exists() else aggregate(out, pair))
+        tables = None if (out / "sweep.csv").exists() else aggregate(out, pair, allow_mixed=allow_mixed)
+        return outcome, tables
     owned = connect(address, cpus)
     try:
         write_spec(out, spec)
@@ -321,9 +325,10 @@ def run_sweep(out: Path, spec: SweepSpec, *, address: str | None = None, cpus: i
             + (f" ({len(started)} started before: {', '.join(started)})" if started else ""))
         outcome = run_trials(out, spec, todo, done, cpus_per_trial=cpus_per_trial,
                              max_failures=max_failures, console=console)
+        write_spec(out, spec)  # the code versions of the trials as they stand now
     finally:
         if owned:  # also when stopped by SIGTERM / a second Ctrl-C in Python
             import ray
 
             ray.shutdown()
-    return outcome, aggregate(out, pair)
+    return outcome, aggregate(out, pair, allow_mixed=allow_mixed)

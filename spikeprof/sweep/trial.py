@@ -99,6 +99,7 @@ def run_trial(spec: SweepSpec, trial: Trial, out: Path, *, cpus: int = 1) -> dic
     ``error.txt``) and raised again, so the scheduler can retry.
     """
     from spikeprof.sweep.grid import trial_folder
+    from spikeprof.sweep.version import code_version
 
     folder = trial_folder(out, trial)
     folder.mkdir(parents=True, exist_ok=True)
@@ -106,7 +107,8 @@ def run_trial(spec: SweepSpec, trial: Trial, out: Path, *, cpus: int = 1) -> dic
     if previous.get("status") == "done":
         return previous
     status = {"trial": trial.name, "variant": trial.variant, "seed": trial.seed, "status": "running",
-              "phase": "train", "attempts": int(previous.get("attempts", 0)) + 1, "pid": os.getpid(),
+              "code_version": code_version(), "phase": "train",
+              "attempts": int(previous.get("attempts", 0)) + 1, "pid": os.getpid(),
               "host": socket.gethostname(), "started_at": _now(), "error": None,
               **{f"{p}_s": previous.get(f"{p}_s") for p in PHASES}}
     write_status(folder, status)

@@ -280,9 +280,12 @@ def test_to_frame_to_csv_table_and_repr(tmp_path):
     steps = result.to_frame("steps")
     assert list(steps["t"]) == list(range(T))
     assert list(steps["density"]) == [s.density for s in layer.steps]
-    written = result.to_csv(tmp_path)
+    written = result.to_csv(tmp_path / "out" / "run")  # created with its parents, as the CLI's --out
     assert [p.name for p in written] == ["layers.csv", "timesteps.csv"]
-    assert (tmp_path / "timesteps.csv").read_text().splitlines()[0].startswith("layer,t,neuron_outputs")
+    steps_csv = tmp_path / "out" / "run" / "timesteps.csv"
+    assert steps_csv.read_text().splitlines()[0].startswith("layer,t,neuron_outputs")
+    with pytest.raises(SpikeprofError, match="is a file, not a folder"):
+        result.to_csv(steps_csv)
     text = result.table()
     assert "counts per sample" in text and f"{100 * layer.density:.2f} %" in text
     assert "samples=4" in repr(result) and "Range(" not in repr(result)

@@ -299,4 +299,4 @@ def test_check_takes_energy_models_only_with_write_baseline(tmp_path, checkpoint
     passed = runner.invoke(app, ["check", ssa, "--baseline", str(path)])
     assert passed.exit_code == 0 and "energy models memory:dense" in passed.stdout, passed.output
     refused = runner.invoke(app, ["check", ssa, "--baseline", str(path), "--energy-model", "paper"])
-    assert refused.exit_code == 2 and "--energy-model only go with --write-baseline" in refused.stderr
+    assert refused.exit_code == 2 and "--energy-model: only with --write-baseline" in refused.stderr

@@ -116,7 +116,7 @@ def test_check_passes_on_its_baseline_and_fails_when_a_threshold_changes(tmp_pat
     assert written.exit_code == 0, written.output
     passed = runner.invoke(app, ["check", ssa, "--baseline", str(baseline)])
     assert passed.exit_code == 0, passed.output
-    assert passed.stdout.startswith("OK: 1 models")
+    assert passed.stdout.startswith("OK: 1 model, ")
 
     # Same weights, every binary neuron's threshold 1.0 -> 0.8 in the checkpoint, same model name.
     moved_path = with_thresholds(checkpoints["ssa"], tmp_path / "changed" / "ssa.pt", 0.8)
@@ -175,7 +175,7 @@ def test_check_exits_2_on_corrupt_missing_or_mismatched_baselines(tmp_path, chec
     other = runner.invoke(app, ["check", str(checkpoints["ssa"]), "--baseline", str(baseline)])
     assert other.exit_code == 2 and "model 'ssa' is not in baseline" in other.stderr
     flags = runner.invoke(app, ["check", str(checkpoints["ann"]), "--baseline", str(baseline), "--seed", "4"])
-    assert flags.exit_code == 2 and "only go with --write-baseline" in flags.stderr
+    assert flags.exit_code == 2 and "only with --write-baseline" in flags.stderr
 
 
 @pytest.mark.parametrize(

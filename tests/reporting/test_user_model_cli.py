@@ -75,7 +75,7 @@ def test_check_model_passes_and_fails_on_a_scaled_layer(user_files):
                  "--write-baseline")
     assert wrote.exit_code == 0, wrote.output
     same = _cli("check", "--model", f"{user_files / 'mynet.py'}:build", "--inputs", x, "--baseline", base)
-    assert same.exit_code == 0 and same.output.startswith("OK: 1 models"), same.output
+    assert same.exit_code == 0 and same.output.startswith("OK: 1 model, "), same.output
     (user_files / "mynet.py").write_text(MODEL.format(scale=3.0))
     moved = _cli("check", "--model", f"{user_files / 'mynet.py'}:build", "--inputs", x, "--baseline", base)
     assert moved.exit_code == 1, moved.output

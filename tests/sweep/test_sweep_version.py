@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+import csv
+import json
 import shutil
 
-from spikeprof.sweep import version
+import pytest
+from test_sweep_stats_permutation import fake_trial  # tests/sweep is on sys.path under pytest
+
+from spikeprof.errors import SpikeprofError
+from spikeprof.files import json_text
+from spikeprof.sweep import aggregate, grid, version
 
 
 def _copy_package(tmp_path):
@@ -36,3 +43,47 @@ def test_a_changed_training_source_or_library_changes_it_and_reporting_code_does
     assert changed != before
     monkeypatch.setattr(version, "_library", lambda name: "9.9" if name == "torch" else "1.0")
     assert version.code_version() != changed
+
+
+def _sweep_with_versions(out, versions):
+    """A 2-trial sweep whose trials recorded ``versions`` (None: a trial.json without one)."""
+    spec = grid.make_spec("ssa,ttsa", "0", "highway", "cpu", 2)
+    grid.write_spec(out, spec)
+    for trial, code in zip(spec.trials, versions, strict=True):
+        folder = grid.trial_folder(out, trial)
+        fake_trial(folder, trial.variant, trial.seed)
+        status = {"trial": trial.name, "status": "done", "attempts": 1}
+        if code is not None:
+            status["code_version"] = code
+        (folder / "trial.json").write_text(json_text(status))
+    return spec
+
+
+def test_a_sweep_refuses_trials_of_another_code_version_unless_told(tmp_path):
+
+
+    spec = _sweep_with_versions(tmp_path / "s", ["train-aaa", None])
+    with pytest.raises(SpikeprofError, match=r"ssa-s0 by train-aaa; ttsa-s0 by unknown; this code is "
+                                             r"train-bbb.*--allow-mixed-versions") as info:
+        grid.check_versions(tmp_path / "s", spec, "train-bbb")
+    assert "\n" not in str(info.value)
+    grid.check_versions(tmp_path / "s", spec, "train-bbb", allow_mixed=True)
+    same = _sweep_with_versions(tmp_path / "t", ["train-bbb", "train-bbb"])
+    grid.check_versions(tmp_path / "t", same, "train-bbb")  # one version: nothing to refuse
+
+
+def test_aggregate_records_each_trials_version_and_refuses_a_mix(tmp_path):
+
+
+
+    _sweep_with_versions(tmp_path / "s", ["train-aaa", "train-bbb"])
+    with pytest.raises(SpikeprofError, match="2 code versions"):
+        aggregate.aggregate(tmp_path / "s")
+    assert not (tmp_path / "s" / "sweep.csv").exists()  # refused before anything is written
+    aggregate.aggregate(tmp_path / "s", allow_mixed=True)
+    rows = {r["trial"]: r["code_version"] for r in csv.DictReader((tmp_path / "s" / "sweep.csv").open())}
+    assert rows == {"ssa-s0": "train-aaa", "ttsa-s0": "train-bbb"}
+    spec = grid.read_spec(tmp_path / "s")
+    grid.write_spec(tmp_path / "s", spec)
+    summary = json.loads((tmp_path / "s" / "sweep.json").read_text())["code_versions"]
+    assert summary == {"train-aaa": ["ssa-s0"], "train-bbb": ["ttsa-s0"]}

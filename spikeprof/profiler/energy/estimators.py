@@ -131,7 +131,8 @@ ESTIMATORS: dict[str, EstimatorInfo] = {
         "everything else: other ops, value-aware counts, memory; one global density", constants.HOROWITZ),
     "compute": EstimatorInfo(
         "compute", models.compute_layer,
-        "value-aware MACs x e_mac, ACs x e_ac, other adds / mults x e_add / e_mult (today's layerwise)",
+        "value-aware MACs x e_mac, ACs x e_ac, other adds / mults x e_add / e_mult (layers.csv's "
+        "layerwise energy)",
         _COMPUTE_EXCLUDES, constants.HOROWITZ),
     "memory": EstimatorInfo(
         "memory", models.memory_layer,

@@ -48,7 +48,7 @@ DEFAULT_REUSE = CALL
 WORD_BYTES = 8  # one 64-bit access (``memory.WORD_BYTES``)
 REUSE_NOTES = {
     CALL: "weights read once per call, whatever the layer's steps_per_call",
-    STEP: "weights read once per time step: steps_per_call x parameter bytes (the old behaviour)",
+    STEP: "weights read once per time step: steps_per_call x parameter bytes",
     STATIONARY: "weights stay on chip: no weight traffic (the neuromorphic profiles' assumption)",
 }
 
