@@ -87,3 +87,16 @@ def test_aggregate_records_each_trials_version_and_refuses_a_mix(tmp_path):
     grid.write_spec(tmp_path / "s", spec)
     summary = json.loads((tmp_path / "s" / "sweep.json").read_text())["code_versions"]
     assert summary == {"train-aaa": ["ssa-s0"], "train-bbb": ["ttsa-s0"]}
+
+
+def test_committed_text_files_of_finished_trials_finish_the_grid_on_a_fresh_clone(tmp_path, monkeypatch):
+    from spikeprof.sweep import runner
+
+    out = tmp_path / "s"
+    spec = _sweep_with_versions(out, [version.code_version()] * 2)  # text files only, no checkpoint
+    assert not list(out.rglob("*.pt"))
+    monkeypatch.setattr(runner, "connect", lambda *a, **k: pytest.fail("nothing should start Ray"))
+    said: list[str] = []
+    outcome, tables = runner.run_sweep(out, spec, log=said.append)
+    assert outcome.finished_before == ["ssa-s0", "ttsa-s0"] and said[0].startswith("nothing to do")
+    assert {row["trial"]: row["status"] for row in tables.trials} == {"ssa-s0": "done", "ttsa-s0": "done"}

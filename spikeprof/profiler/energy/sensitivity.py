@@ -22,6 +22,9 @@ from spikeprof.profiler.energy.shared import constants, pinned
 CONSTANT, STRUCTURE = "constant", "structure"
 _CHIPS = ("loihi", "loihi-sanafe", "truenorth", "spinnaker2")
 _BUFFERS = ("accel45", "accel45-2mib")
+_FIELD_WORDS = {"synaptic_op": "synaptic op", "neuron_update": "neuron update",
+                "neuron_update_inactive": "inactive neuron update", "spike_routed": "spike routed",
+                "spike_hop": "spike hop"}
 
 
 @dataclass(frozen=True)
@@ -60,7 +63,8 @@ def constant_bars(scenario: Scenario, snn: Net, ann: Net) -> list[Bar]:
             ends.append((s / a, value))
         (r0, v0), (r1, v1) = sorted(ends)
         kind, name = key
-        label = f"{name} (pJ per access)" if kind == "level" else f"{scenario.snn.platform.name} {name} (pJ)"
+        label = (f"{name} (pJ per access)" if kind == "level"
+                 else f"{scenario.snn.platform.name} {_FIELD_WORDS.get(name, name)} (pJ)")
         bars.append(Bar(label, CONSTANT, r0, r1, f"{v0:.4g}", f"{v1:.4g}"))
     return bars
 
