@@ -294,7 +294,7 @@ def notes(energy: ModelEnergy) -> list[str]:
     lines = [line for line in energy.estimate.notes if not line.startswith("lower bound: ")]
     macs = energy.estimate.counts.get("macs_as_synaptic_ops")
     if macs:  # the engine's note counts the whole run; the report speaks per decision / sample
-        lines.insert(0, f"lower bound: {macs:g} MACs charged as one synaptic op each (per {unit})")
+        lines.insert(0, f"lower bound: {macs:,.0f} MACs charged as one synaptic op each (per {unit})")
     if energy.model.dataflow == "event":
         fallback = [layer.name for layer in energy.run.result.layers
                     if layer.traffic.get("event") is not None and layer.traffic["event"].fallback_ops]

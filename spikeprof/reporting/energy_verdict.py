@@ -68,7 +68,8 @@ def scenario_row(run: Any, ref: Any, scenario: Scenario) -> dict[str, Any]:
     e_snn, e_ann, shared, independent = scenario_ratio(scenario, snn, ann)
     side = scenario.snn
     ctx = side.context(run.num_steps, run.param_bytes).derive(run.result)
-    floor = floor_energy(run.result, get_estimator(estimator_name(side)), ctx) * (1 / run.decisions)
+    floor = (floor_energy(run.result, get_estimator(estimator_name(side)), ctx) * (1 / run.decisions)
+             + snn.static_energy(side))  # static power is paid whatever the spike rate
     density = input_density(run.result)
     d = whole_net(e_ann, floor, e_snn, density)["central"] if density is not None else None
     return {

@@ -172,3 +172,29 @@ def test_a_bad_scenario_file_is_one_line_naming_the_field(tmp_path, document, me
     with pytest.raises(SpikeprofError, match=message) as info:
         load_scenario(_write(tmp_path, document))
     assert "\n" not in str(info.value)
+
+
+def test_static_power_is_its_own_term_per_decision_and_off_by_default(tmp_path):
+    snn_net, ann_net = _pair()  # T = 4
+    base = SCENARIOS["loihi/accel-int8"]
+    assert base.snn.static_mw is None and snn_net.static_energy(base.snn) == 0.0
+    path = _write(tmp_path, {"snn": {"platform": "loihi", "static_mw": 10, "step_us": 2},
+                             "ann": {"platform": "accel45-2mib", "dataflow": "dense", "precision": "int8"}})
+    powered = load_scenario(path)
+    added = 10 * 2 * 4 * 1e3  # 10 mW x 2 µs per step x T = 4 steps = 80 nJ = 80,000 pJ per decision
+    assert snn_net.static_energy(powered.snn) == pytest.approx(added)
+    e_base, e_ann, _, _ = scenario_ratio(base, snn_net, ann_net)
+    e_powered, e_ann2, _, _ = scenario_ratio(powered, snn_net, ann_net)
+    assert e_powered.central - e_base.central == pytest.approx(added) and e_ann2 == e_ann
+    assert "static 10 mW x 2 µs per step" in powered.snn.describe()
+
+
+@pytest.mark.parametrize("side, message", [
+    ({"platform": "loihi", "static_mw": 10}, "needs both static_mw and step_us"),
+    ({"platform": "loihi", "static_mw": -1, "step_us": 2}, "static_mw must be a positive number"),
+    ({"platform": "loihi", "static_mw": "hot", "step_us": 2}, "static_mw must be a positive number"),
+])
+def test_bad_static_power_fields_are_one_line(tmp_path, side, message):
+    document = {"snn": side, "ann": {"platform": "accel45", "dataflow": "dense"}}
+    with pytest.raises(SpikeprofError, match=message):
+        load_scenario(_write(tmp_path, document))

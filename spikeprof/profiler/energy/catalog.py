@@ -148,7 +148,8 @@ def scenarios_section() -> Section:
              "first deployment scenario",
              'FILE.json: {"name": .., "snn": {"platform": "loihi"}, "ann": {"platform": "accel45-2mib", '
              '"dataflow": "dense", "precision": "int8", "reuse": "call", "buffer_kib": 4096}, "note": ..}; '
-             'a side may be {"hardware": "CHIP.json"} (a user hardware profile)']
+             'a side may be {"hardware": "CHIP.json"} (a user hardware profile); static power, off by '
+             'default: "static_mw" and "step_us" on a side (static_mw x step_us x T x 1000 pJ per decision)']
     return Section("Deployment scenarios", ("scenario", "kind", "SNN on", "ANN on", "note"), rows, notes)
 
 

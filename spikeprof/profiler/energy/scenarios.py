@@ -33,6 +33,7 @@ A user scenario is a JSON file (``load_scenario``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +53,7 @@ from spikeprof.profiler.result import DATAFLOWS, ProfileResult
 
 ACCELERATOR, CHIP, FORMULA = "accelerator", "chip", "formula"
 DEPLOYMENT, SAME_CHIP = "deployment", "same chip"
+MAX_STATIC = 1e9  # mW or µs: far above any chip, small enough that their product stays finite
 MAX_BUFFER_KIB = 1 << 30  # 1 TiB: far above any on-chip buffer, small enough to stay an exact int
 
 
@@ -119,14 +121,23 @@ PLATFORMS: dict[str, Platform] = {
 class Side:
     """One net's deployment: ``platform``, its ``dataflow`` (accelerators: dense or event), the weight
     ``reuse`` policy (accelerators) and the ``precision`` (accelerators and formulas; a chip has its own
-    fixed formats, so its side's precision is the chip's and is not applied)."""
+    fixed formats, so its side's precision is the chip's and is not applied).
+
+    Static power, off by default (no built-in platform has a sourced figure): ``static_mw`` (mW while
+    the net runs) x ``step_us`` (µs per time step) x T time steps per decision, its own component:
+    ``static_mw x step_us x T x 1e3`` pJ per decision (1 mW x 1 µs = 1000 pJ).
+    """
 
     platform: Platform
     dataflow: str | None = None
     reuse: str = DEFAULT_REUSE
     precision: Precision = PRECISIONS[DEFAULT_PRECISION]
+    static_mw: float | None = None
+    step_us: float | None = None
 
     def __post_init__(self) -> None:
+        if (self.static_mw is None) != (self.step_us is None):
+            raise SpikeprofError("static power needs both static_mw and step_us (or neither)")
         if self.platform.kind == ACCELERATOR:
             check_choice("dataflow", self.dataflow or "", DATAFLOWS)
         check_choice("weight reuse policy", self.reuse, REUSE_POLICIES)
@@ -139,11 +150,12 @@ class Side:
     def describe(self) -> str:
         """The side in words, e.g. ``accel45-2mib (dense, int8, weights once per call)``."""
         p = self.platform
+        static = f", static {self.static_mw:g} mW x {self.step_us:g} µs per step" if self.static_mw else ""
         if p.kind == ACCELERATOR:
-            return f"{p.name} ({self.dataflow}, {self.precision.name}, weights read per {self.reuse})"
+            return f"{p.name} ({self.dataflow}, {self.precision.name}, weights read per {self.reuse}{static})"
         if p.kind == CHIP:
-            return p.name
-        return f"{p.name} ({self.precision.name})"
+            return f"{p.name} ({static.removeprefix(', ')})" if static else p.name
+        return f"{p.name} ({self.precision.name}{static})"
 
     def context(self, num_steps: int, param_bytes: Mapping[str, int] | None) -> Context:
         """The estimator context of this side for a net of ``num_steps`` time steps."""
@@ -236,19 +248,21 @@ def get_scenario(name: str) -> Scenario:
     return SCENARIOS[name]
 
 
-_SIDE_KEYS = ("platform", "dataflow", "precision", "reuse", "buffer_kib", "hardware")
+_SIDE_KEYS = ("platform", "dataflow", "precision", "reuse", "buffer_kib", "hardware", "static_mw", "step_us")
 _SCENARIO_KEYS = ("name", "snn", "ann", "kind", "note")
 
 
 def load_scenario(path: str | Path) -> Scenario:
     """A user scenario from a JSON object: ``{"name": .., "snn": SIDE, "ann": SIDE, "note": ..}``.
 
-    A SIDE is ``{"platform": NAME}`` with, for an accelerator, ``"dataflow"`` (dense / event, required),
-    ``"precision"`` (fp32, fp16, int8, int4; default fp32), ``"reuse"`` (call, step, stationary; default
-    call) and ``"buffer_kib"`` (the global buffer in KiB, a positive integer: replaces the platform's);
-    or ``{"hardware": "CHIP.json"}`` for a user chip profile (``hardware.load_profile``). Every problem
-    (unreadable, not JSON, a missing, unknown, non-numeric, negative or unknown-named field) is a one-line
-    SpikeprofError naming the field and the file. ``name`` defaults to the file's stem and must not be a
+    A SIDE is ``{"platform": NAME}`` (optionally ``"static_mw"`` and ``"step_us"``, both positive
+    numbers: static power x time per step, see ``Side``) with, for an accelerator, ``"dataflow"``
+    (dense / event, required), ``"precision"`` (fp32, fp16, int8, int4; default fp32), ``"reuse"``
+    (call, step, stationary; default call) and ``"buffer_kib"`` (the global buffer in KiB, a positive
+    integer: replaces the platform's); or ``{"hardware": "CHIP.json"}`` for a user chip profile
+    (``hardware.load_profile``). Every problem (unreadable, not JSON, a missing, unknown, non-numeric,
+    negative or unknown-named field) is a one-line SpikeprofError naming the field and the file.
+    ``name`` defaults to the file's stem and must not be a
     built-in scenario's.
     """
     path = Path(path)
@@ -285,10 +299,24 @@ def _check_keys(data: dict, valid: tuple[str, ...], what: str) -> None:
         raise SpikeprofError(f"{what}: unknown field {', '.join(unknown)}; valid: {', '.join(valid)}")
 
 
+def _static(data: dict, key: str) -> dict[str, float]:
+    """The side's static power fields, checked: both or neither, positive finite numbers."""
+    given = {name: data[name] for name in ("static_mw", "step_us") if name in data}
+    if len(given) == 1:
+        raise SpikeprofError(f"field {key}: static power needs both static_mw and step_us")
+    for name, value in given.items():
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not number or not math.isfinite(value) or value <= 0 or value > MAX_STATIC:
+            raise SpikeprofError(f"field {key}.{name} must be a positive number (at most {MAX_STATIC:g}), "
+                                 f"got {value!r}")
+    return {name: float(value) for name, value in given.items()}
+
+
 def _load_side(data: object, path: Path, key: str) -> Side:
     if not isinstance(data, dict):
         raise SpikeprofError(f"field {key} must be an object such as {{\"platform\": \"loihi\"}}")
     _check_keys(data, _SIDE_KEYS, f"field {key}")
+    static = _static(data, key)
     if "hardware" in data:
         if "platform" in data:
             raise SpikeprofError(f"field {key}: give platform or hardware, not both")
@@ -299,7 +327,7 @@ def _load_side(data: object, path: Path, key: str) -> Side:
         profile = load_profile(chip_path)
         platform = Platform(profile.name, CHIP, "hardware", f"{profile.name} ({profile.source})",
                             hardware=profile)
-        return Side(platform)
+        return Side(platform, **static)
     if "platform" not in data:
         raise SpikeprofError(f"field {key} lacks platform (one of {', '.join(PLATFORMS)}) or hardware")
     name = data["platform"]
@@ -326,7 +354,7 @@ def _load_side(data: object, path: Path, key: str) -> Side:
     if platform.kind == ACCELERATOR and dataflow is None:
         raise SpikeprofError(f"field {key} lacks dataflow (dense or event) for accelerator {name}")
     try:
-        return Side(platform, dataflow, reuse, get_precision(precision))
+        return Side(platform, dataflow, reuse, get_precision(precision), **static)
     except SpikeprofError as exc:
         raise SpikeprofError(f"field {key}: {exc}") from None
 
@@ -342,9 +370,16 @@ class Net:
     param_bytes: Mapping[str, int] | None = None
 
     def energy(self, side: Side, context: Context | None = None) -> Range:
-        """Total energy on ``side``, pJ per decision."""
+        """Total energy on ``side``, pJ per decision (with the side's static power, if it has one)."""
         est = side.energy(self.result, self.num_steps, self.param_bytes, context)
-        return est.total * (1 / self.decisions)
+        total = est.total * (1 / self.decisions)
+        return total + self.static_energy(side) if side.static_mw is not None else total
+
+    def static_energy(self, side: Side) -> float:
+        """``side``'s static power over one decision's T time steps, pJ (0 without a figure)."""
+        if side.static_mw is None or side.step_us is None:
+            return 0.0
+        return side.static_mw * side.step_us * self.num_steps * 1e3
 
 
 def scenario_ratio(scenario: Scenario, snn: Net, ann: Net) -> tuple[Range, Range, Range, Range]:
