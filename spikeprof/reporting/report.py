@@ -97,6 +97,7 @@ def write_report(
     run_info: dict[str, Any] | None = None,
     energy_models: Sequence[EnergyModel] | None = None,
     scenarios: Sequence[Scenario] | None = None,
+    figures: bool = True,
 ) -> ReportFiles:
     """Write every report file into the folder ``out``, as a unit (``files.write_folder``: a reader
     sees the previous report or this one, never a mix; other files in ``out`` are kept); return the
@@ -104,13 +105,14 @@ def write_report(
 
     ``energy_models``: the selected estimators (``energy_models.parse_specs``; None: the default);
     ``scenarios``: the deployment scenarios of ``verdict.csv`` (``scenarios.select_scenarios``; None:
-    every built-in).
+    every built-in); ``figures``: False leaves the PNGs out (a sweep's trials: their tables are what
+    the sweep aggregates and plots).
     """
     chosen = tuple(scenarios) if scenarios is not None else select_scenarios(None)
     document: dict[str, Any] = {}
     paths = write_folder(Path(out), REPORT_FILES, lambda folder: _write_files(
         folder, runs, table, formats=formats, run_info=run_info, energy_models=energy_models,
-        scenarios=chosen, document=document))
+        scenarios=chosen, document=document, figures=figures))
     return ReportFiles(paths, document)
 
 
@@ -143,6 +145,7 @@ def _write_files(
     energy_models: Sequence[EnergyModel] | None,
     scenarios: Sequence[Scenario],
     document: dict[str, Any],
+    figures: bool = True,
 ) -> list[Path]:
     models = tuple(energy_models) if energy_models is not None else parse_specs(None)
     report = energy_report(runs, models, table)
@@ -194,6 +197,8 @@ def _write_files(
                      "every corner); the conservative one, each net on its own, is beside it in "
                      "`verdict.csv`, `verdict.png`.\n\n" + energy_md)
     text("report.md", markdown_report(summary, layers, table.name, energy_md, unit=report.unit))
+    if not figures:
+        return written
     for name, plot in _FIGURES:
         written.append(atomic_write(out / name, lambda handle, plot=plot: plot(handle, runs, table)))
     written += _energy_figures(out, report, analysis.lines)

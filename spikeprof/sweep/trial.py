@@ -11,7 +11,8 @@ Each phase makes the same library calls as the command of the same name, into th
    ``evaluate.csv``, one row per episode, episode i reset with seed ``episode_seed + i``;
 3. **profile** (``spikeprof profile``: :func:`spikeprof.reporting.rollouts.profile_rollouts`,
    :func:`spikeprof.reporting.report.write_report`, fp32 energy table): ``profile/`` with
-   ``layers.csv``, ``timesteps.csv``, ``summary.csv``, ``summary.json`` and the PNGs.
+   ``layers.csv``, ``timesteps.csv``, ``summary.csv``, ``summary.json``, ``energy.csv``,
+   ``breakeven.csv`` and ``report.md`` (no PNGs: the sweep plots across trials).
 
 ``trial.json`` records the trial's status (``running`` with its phase, ``error`` after an attempt
 raised, ``failed`` when the sweep gave up on it, ``done``), the attempts, the worker's pid and host
@@ -208,7 +209,7 @@ def _profile(spec: SweepSpec, trial: Trial, folder: Path, cpus: int) -> bool:
     (folder / PROFILE).mkdir(exist_ok=True)
     run_info = {"seed": spec.episode_seed, "episodes": spec.episodes, "env": spec.scenario,
                 "checkpoints": [str(folder / "model.pt")]}
-    write_report(folder / PROFILE, [run], resolve_table(None), run_info=run_info)
+    write_report(folder / PROFILE, [run], resolve_table(None), run_info=run_info, figures=False)
     return True
 
 

@@ -98,3 +98,12 @@ def test_a_scenario_that_never_flips_says_so():
 def test_a_sensitivity_bar_across_1x_is_named_in_the_sentence():
     (line,) = sentences([_row("x", 3.0, "loses")], {"m": ["the ANN's buffer"]}, "x")
     assert line.endswith("in the sensitivity of x, the ANN's buffer alone can flip it.")
+
+
+def test_a_report_without_figures_writes_the_same_tables_and_no_png(tmp_path):
+    runs = _runs()
+    write_report(tmp_path / "full", runs, resolve_table(None))
+    written = write_report(tmp_path / "bare", runs, resolve_table(None), figures=False)
+    assert not [p for p in written if p.suffix == ".png"] and not list((tmp_path / "bare").glob("*.png"))
+    for name in ("layers.csv", "summary.csv", "verdict.csv", "breakeven.csv", "report.md"):
+        assert (tmp_path / "bare" / name).read_bytes() == (tmp_path / "full" / name).read_bytes(), name

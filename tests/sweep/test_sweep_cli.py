@@ -20,7 +20,7 @@ SWEEP_FILES = ("sweep.json", "sweep.csv", "aggregate.csv", "aggregate_layers.csv
 TRIAL_FILES = ("config.json", "model.pt", "trainer_state.pt", "train.csv", "eval.csv", "evaluate.csv",
                "trial.json", "trial.log", "checkpoints/step_0000020.pt", "checkpoints/step_0000040.pt",
                "profile/layers.csv", "profile/timesteps.csv", "profile/summary.csv", "profile/summary.json",
-               "profile/density_per_layer.png")
+               "profile/report.md")
 
 
 @pytest.fixture(scope="module")
