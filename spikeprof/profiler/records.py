@@ -86,9 +86,9 @@ class SynapticRecord(NamedTuple):
 
 def keyword_builder(cls: type[R]) -> Callable[..., R]:
     """A keyword-only constructor of the NamedTuple ``cls``, generated from ``cls._fields`` (so every
-    field is named, in ``cls``'s order). Calling ``cls(field=...)`` itself is about 2.5x slower: the
-    type call packs the keywords into a dict for the Python-level ``__new__``; this function binds
-    them directly (the hot path makes several records per synaptic op)."""
+    field is named, in ``cls``'s order). Calling ``cls(field=...)`` itself is slower (benchmarks/
+    RESULTS.md): the type call packs the keywords into a dict for the Python-level ``__new__``; this
+    function binds them directly (the hot path makes several records per synaptic op)."""
     fields = ", ".join(cls._fields)
     namespace = {"_new": tuple.__new__, "_cls": cls}
     exec(f"def {cls.__name__}(*, {fields}):\n    return _new(_cls, ({fields},))", namespace)
