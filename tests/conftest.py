@@ -32,7 +32,8 @@ def untrained_checkpoints(tmp_path_factory):
 @pytest.fixture(scope="session")
 def untrained_report(tmp_path_factory, untrained_checkpoints):
     """One `spikeprof profile` of the three untrained checkpoints (default estimators, report.md, counted
-    in a worker process beside the rollout): ``(folder, stdout)``. Shared by the report tests: read only."""
+    in a worker process beside the rollout; the tables only, ``--no-figures``): ``(folder, stdout)``.
+    Shared by the report tests: read only."""
     from typer.testing import CliRunner
 
     from spikeprof.cli import app
@@ -40,6 +41,7 @@ def untrained_report(tmp_path_factory, untrained_checkpoints):
     out = tmp_path_factory.mktemp("report") / "r"
     args = [str(untrained_checkpoints[v]) for v in ("ann", "ssa", "ttsa")]
     result = CliRunner().invoke(app, ["profile", *args, "--episodes", str(REPORT_EPISODES), "--seed",
-                                      str(REPORT_SEED), "--out", str(out), "--format", "md", "--overlap"])
+                                      str(REPORT_SEED), "--out", str(out), "--format", "md", "--overlap",
+                                      "--no-figures"])
     assert result.exit_code == 0, result.output
     return out, result.stdout

@@ -135,6 +135,8 @@ def profile(
     formats: list[str] = typer.Option(
         [], "--format", help="Extra outputs (repeatable): json adds layers.json and timesteps.json (the "
                              "CSVs' rows as JSON); md: report.md, which every report has anyway."),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Draw the PNGs; --no-figures writes "
+                                 "the tables and report.md only (faster, e.g. in CI)."),
     device: str = typer.Option("cpu", help="cpu | cuda"),
     overlap: bool | None = typer.Option(
         None, "--overlap/--no-overlap", help=_OVERLAP_HELP, show_default=False
@@ -153,7 +155,7 @@ def profile(
         check_user_options(checkpoints, model, inputs)
         if model:
             return profile_user_models(model, inputs, time_layout, time_steps, out, energy_table, e_mac,
-                                       e_ac, energy_model, formats, seed, deployment)
+                                       e_ac, energy_model, formats, seed, deployment, figures)
         from spikeprof.errors import check_choice, check_positive, check_seed
         from spikeprof.profiler.energy import resolve_table
         from spikeprof.profiler.energy.scenarios import select_scenarios
@@ -186,7 +188,7 @@ def profile(
         }
         warn_nonfinite(runs)
         written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=models,
-                               scenarios=scenarios)
+                               scenarios=scenarios, figures=figures)
         from spikeprof.reporting.console import print_summary
 
         print_summary(written.summary)

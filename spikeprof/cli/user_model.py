@@ -57,7 +57,7 @@ def check_user_options(checkpoints, models, inputs) -> None:
 
 
 def profile_user_models(models, inputs, time_layout, time_steps, out, energy_table, e_mac, e_ac,
-                        energy_model, formats, seed: int = 0, deployment=()) -> None:
+                        energy_model, formats, seed: int = 0, deployment=(), figures: bool = True) -> None:
     from spikeprof.errors import check_choice
     from spikeprof.profiler.energy import resolve_table
     from spikeprof.profiler.energy.scenarios import select_scenarios
@@ -82,7 +82,7 @@ def profile_user_models(models, inputs, time_layout, time_steps, out, energy_tab
                 "time_steps": time_steps, "seed": seed}
     warn_nonfinite(runs)
     written = write_report(out, runs, table, formats=formats, run_info=run_info, energy_models=specs,
-                           scenarios=scenarios)
+                           scenarios=scenarios, figures=figures)
     from spikeprof.reporting.console import print_summary  # the agents' console table, shared
 
     print_summary(written.summary)

@@ -111,7 +111,7 @@ def test_a_bad_energy_model_is_one_line_exit_2_and_writes_nothing(tmp_path, chec
 def test_selected_estimators_are_exactly_the_reports_estimators(tmp_path, checkpoints):
     out = tmp_path / "r"
     args = [str(checkpoints["ann"]), str(checkpoints["ssa"]), "--episodes", "1", "--out", str(out),
-            "--energy-model", "hardware:truenorth,memory:dense", "--energy-model", "simple"]
+            "--energy-model", "hardware:truenorth,memory:dense", "--energy-model", "simple", "--no-figures"]
     result = runner.invoke(app, ["profile", *args])
     assert result.exit_code == 0, result.output
     chosen = ["hardware:truenorth", "memory:dense", "simple"]

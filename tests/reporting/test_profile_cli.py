@@ -48,7 +48,7 @@ def read_rows(path) -> list[dict]:
 def test_profile_writes_every_report_and_the_same_seed_gives_identical_csvs(tmp_path, checkpoints,
                                                                              untrained_report):
     # Counted in this process (a) or in a worker process beside the rollout (b, the session's report of
-    # the same checkpoints, episodes and seed): the same files.
+    # the same checkpoints, episodes and seed, written with --no-figures): the same tables.
     b, _ = untrained_report
     args = [str(checkpoints[v]) for v in ("ann", "ssa", "ttsa")] + ["--episodes", "1", "--seed", "3"]
     result = runner.invoke(app, ["profile", *args, "--out", str(tmp_path / "a"), "--format", "md",
@@ -58,6 +58,7 @@ def test_profile_writes_every_report_and_the_same_seed_gives_identical_csvs(tmp_
         assert (tmp_path / "a" / csv_name).read_bytes() == (b / csv_name).read_bytes()
     for png in ("density_per_layer.png", "energy_per_decision.png", "density_over_time.png", "breakeven.png"):
         assert (tmp_path / "a" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(b.glob("*.png")) and (b / "report.md").is_file()  # --no-figures: the tables only
     assert (tmp_path / "a" / "report.md").is_file()
     assert not [p for p in (tmp_path / "a").iterdir() if p.name.startswith(".")]  # no temp files left
 
@@ -222,13 +223,14 @@ def test_shipped_gate_passes_on_a_shipped_model_and_fails_when_its_threshold_cha
 def test_profile_uses_each_checkpoints_own_scenario_and_warns_on_another(tmp_path, checkpoints):
     # Without --env: the checkpoint's own scenario (roundabout here), and no warning.
     args = [str(checkpoints["ann_roundabout"]), "--episodes", "1"]
-    own = runner.invoke(app, ["profile", *args, "--out", str(tmp_path / "own")])
+    own = runner.invoke(app, ["profile", *args, "--out", str(tmp_path / "own"), "--no-figures"])
     assert own.exit_code == 0, own.output
     assert [row["scenario"] for row in read_rows(tmp_path / "own" / "summary.csv")] == ["roundabout"]
     assert "warning:" not in own.stderr
     # --env roundabout: the highway checkpoint gets one one-line warning, the roundabout one none.
     args = [str(checkpoints["ann"]), str(checkpoints["ann_roundabout"]), "--env", "roundabout"]
-    other = runner.invoke(app, ["profile", *args, "--episodes", "1", "--out", str(tmp_path / "other")])
+    other = runner.invoke(app, ["profile", *args, "--episodes", "1", "--out", str(tmp_path / "other"),
+                                     "--no-figures"])
     assert other.exit_code == 0, other.output
     warnings = [line for line in other.stderr.splitlines() if "warning" in line]
     assert warnings == ["warning: ann.pt was trained on highway; profiling it on roundabout"]

@@ -17,7 +17,7 @@ runner = CliRunner()
 def test_training_step_option_writes_phase_rows_and_prints_the_ratio_to_the_ann(tmp_path):
     out = tmp_path / "report"
     args = [str(MODELS / "ann-highway.pt"), str(MODELS / "ssa-highway.pt"), "--env", "highway",
-            "--episodes", "1", "--out", str(out), "--training-step"]
+            "--episodes", "1", "--out", str(out), "--training-step", "--no-figures"]
     result = runner.invoke(app, ["profile", *args])
     assert result.exit_code == 0, result.output
     with open(out / "training_step.csv", newline="") as f:

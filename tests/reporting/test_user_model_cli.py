@@ -209,11 +209,11 @@ def test_an_ann_stepped_over_the_time_axis_is_named_and_one_forward_per_sample_i
     (user_files / "ann_once.py").write_text(ANN + "\n\ndef run(model, inputs):\n    model(inputs.mean(0))\n")
     snn_model = f"{user_files / 'mynet.py'}:build"
     stepped = _cli("profile", "--model", snn_model, "--model", f"{user_files / 'ann.py'}:build",
-                   "--inputs", user_files / "x.pt", "--out", user_files / "a")
+                   "--inputs", user_files / "x.pt", "--out", user_files / "a", "--no-figures")
     assert stepped.exit_code == 0, stepped.output
     assert "warning: ann has no spiking neuron but ran over 4 time steps per sample" in stepped.output
     once = _cli("profile", "--model", snn_model, "--model", f"{user_files / 'ann_once.py'}:build",
-                "--inputs", user_files / "x.pt", "--out", user_files / "b")
+                "--inputs", user_files / "x.pt", "--out", user_files / "b", "--no-figures")
     assert once.exit_code == 0, once.output
     assert "no spiking neuron but ran over" not in once.output
     rows = list(csv.DictReader((user_files / "b" / "verdict.csv").open()))

@@ -7,14 +7,11 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import TINY, by_key, invoke, read_rows, snapshot
+from conftest import ARGS, EPISODES, HELD, SEEDS, STEPS, VARIANTS, by_key, invoke, read_rows, snapshot
 
 from spikeprof.errors import SpikeprofError
 from spikeprof.sweep import runner
 
-VARIANTS, SEEDS, STEPS, EPISODES = ("ssa", "ttsa"), (0, 1), 40, 1
-ARGS = ["sweep", "--variants", ",".join(VARIANTS), "--seeds", "0-1", "--steps", str(STEPS),
-        "--checkpoint-every", "20", "--episodes", str(EPISODES), *TINY]
 SWEEP_FILES = ("sweep.json", "sweep.csv", "aggregate.csv", "aggregate_layers.csv", "compare.csv",
                "return_crash.png", "density_per_layer.png", "energy_vs_return.png")
 TRIAL_FILES = ("config.json", "model.pt", "trainer_state.pt", "train.csv", "eval.csv", "evaluate.csv",
@@ -24,11 +21,10 @@ TRIAL_FILES = ("config.json", "model.pt", "trainer_state.pt", "train.csv", "eval
 
 
 @pytest.fixture(scope="module")
-def sweep(tmp_path_factory, local_ray):
-    out = tmp_path_factory.mktemp("sweeps") / "tiny"
-    result = invoke(*ARGS, "--out", str(out))
-    assert result.exit_code == 0, result.stdout + result.stderr
-    return out, result
+def sweep(tiny_sweep):
+    """The session's sweep once finished (its seed-0 trials were stopped by Ctrl-C in a first run):
+    ``(folder, the finishing run's result)``."""
+    return tiny_sweep.out, tiny_sweep.result
 
 
 def test_a_sweep_writes_every_file_for_every_trial(sweep):
@@ -44,7 +40,8 @@ def test_a_sweep_writes_every_file_for_every_trial(sweep):
                 assert (trial / name).is_file(), f"{trial.name}/{name}"
             assert not (trial / "replay.npz").exists()  # deleted once training is complete
             status = json.loads((trial / "trial.json").read_text())
-            assert (status["status"], status["attempts"], status["error"]) == ("done", 1, None)
+            attempts = 2 if trial.name in HELD else 1  # the held ones: stopped by Ctrl-C, then resumed
+            assert (status["status"], status["attempts"], status["error"]) == ("done", attempts, None)
             assert int(read_rows(trial / "eval.csv")[-1]["step"]) == STEPS
             assert len(read_rows(trial / "evaluate.csv")) == EPISODES
             config = json.loads((trial / "config.json").read_text())

@@ -1,68 +1,42 @@
 """Ctrl-C during a real sweep: it stops cleanly (exit 130, workers ended, nothing finished lost) and
-the same command continues every unfinished trial from its last training checkpoint.
+the same command continues every unfinished trial, the stopped ones from their last training
+checkpoint.
 
-The sweep runs in its own process group, as a terminal's foreground job, with its own local Ray.
-So that Ctrl-C finds both trials training whatever the machine's load, each trial's training
-waits after its first snapshot (step 20) for the interrupt (:mod:`trial_hooks`, installed in that
-process); the rerun is the plain command.
+The session's sweep (:func:`conftest.tiny_sweep`) is that run: its first run, a terminal's foreground
+job with its own Ray, is stopped by SIGINT to its process group while the seed-0 trials train (held
+after their first snapshot at step 20) and the seed-1 trials wait for a CPU; the plain command then
+finishes all four.
 """
 
 from __future__ import annotations
 
-import json
-import os
 import re
-import signal
-import subprocess
-import sys
-import time
 
-from conftest import HERE, TINY, invoke, read_rows
+from conftest import HELD, STEPS, read_rows
 
-STEPS = 40
-ARGS = ["sweep", "--variants", "ann", "--seeds", "0-1", "--steps", str(STEPS), "--checkpoint-every", "20",
-        "--episodes", "1", *TINY]
-HELD = ("import sys; sys.path.insert(0, sys.argv.pop(1)); import trial_hooks; "
-        "trial_hooks.install(hold={'ann-s0', 'ann-s1'}); from spikeprof.cli import main; main()")
+ALL = ("ssa-s0", "ttsa-s0", "ssa-s1", "ttsa-s1")
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    with open(f"/proc/{pid}/stat") as handle:  # a zombie is not alive
-        return handle.read().split(")")[-1].split()[0] != "Z"
+def test_ctrl_c_stops_the_sweep_ends_its_workers_and_keeps_what_ran(tiny_sweep):
+    stopped = tiny_sweep.stopped
+    assert stopped.returncode == 130, stopped.stdout + stopped.stderr
+    assert f"interrupted: 4 trials unfinished ({', '.join(ALL)}); rerun the same command to continue" \
+        in stopped.stderr
+    for name in HELD:
+        assert (stopped.statuses[name]["status"], stopped.statuses[name]["phase"]) == ("interrupted", "train")
+        assert not stopped.alive[name]  # the trial's worker was ended with the sweep
+    # Started and stopped: unfinished; never started (no CPU was free): pending.
+    assert [(r["trial"], r["status"]) for r in stopped.sweep_rows] == [
+        (name, "unfinished" if name in HELD else "pending") for name in ALL]
 
 
-def test_ctrl_c_stops_the_sweep_and_the_same_command_resumes_it(tmp_path, local_ray):
-    out = tmp_path / "stopped"
-    command = [sys.executable, "-c", HELD, str(HERE), *ARGS, "--out", str(out)]
-    # Its own process group, as a terminal's foreground job: Ctrl-C reaches the driver and its children.
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    trials = [out / "trials" / f"ann-s{s}" for s in (0, 1)]
-    deadline = time.monotonic() + 240
-    while not all((t / "trainer_state.pt").exists() for t in trials):
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-        time.sleep(0.05)
-    pids = [json.loads((t / "trial.json").read_text())["pid"] for t in trials]
-    os.killpg(proc.pid, signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=90)
-    assert proc.returncode == 130, stdout + stderr
-    assert "interrupted: 2 trials unfinished (ann-s0, ann-s1); rerun the same command to continue" in stderr
-    for trial, pid in zip(trials, pids, strict=True):
-        status = json.loads((trial / "trial.json").read_text())
-        assert (status["status"], status["phase"]) == ("interrupted", "train")
-        assert not _alive(pid)  # the trial's worker was ended with the sweep
-    assert [r["status"] for r in read_rows(out / "sweep.csv")] == ["unfinished", "unfinished"]
-
-    result = invoke(*ARGS, "--out", str(out))
-    assert result.exit_code == 0, result.stdout + result.stderr
-    assert "2 trials: 0 finished, 2 to run (2 started before: ann-s0, ann-s1)" in result.stdout
-    for trial in trials:
-        log = (trial / "trial.log").read_text()
+def test_the_same_command_resumes_the_stopped_trials_from_their_checkpoint(tiny_sweep):
+    out, result = tiny_sweep.out, tiny_sweep.result
+    assert "4 trials: 0 finished, 4 to run (2 started before: ssa-s0, ttsa-s0)" in result.stdout
+    for name in ALL:
+        log = (out / "trials" / name / "trial.log").read_text()
         assert log.count("start:") == 1, log  # no trial starts its training over
-        assert re.findall(r"resume from step (\d+)", log) == ["20"], log
-        assert [int(r["step"]) for r in read_rows(trial / "eval.csv")] == [STEPS]
-    assert [r["status"] for r in read_rows(out / "sweep.csv")] == ["done", "done"]
+        resumed = ["20"] if name in HELD else []
+        assert re.findall(r"resume from step (\d+)", log) == resumed, log
+        assert [int(r["step"]) for r in read_rows(out / "trials" / name / "eval.csv")] == [STEPS]
+    assert [r["status"] for r in read_rows(out / "sweep.csv")] == ["done"] * 4
