@@ -1,10 +1,31 @@
 import os
+from pathlib import Path
 
 import pytest
 
 # Offscreen rendering for highway-env's pygame renderer and a non-interactive matplotlib.
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# One torch (OpenMP) thread per test process: the two xdist workers and the sweeps' Ray workers share
+# the cores, and idle OpenMP threads spinning beside them only take CPU from the others.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+#: Test modules that share the session's :func:`untrained_report` (one worker builds it once).
+_REPORT_USERS = {"test_profile_cli.py", "test_energy_reports.py", "test_training_step_cli.py"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Group the tests for ``--dist loadgroup`` (pytest-xdist): a module's tests run on one worker, so
+    its module fixtures are built once; the users of the session's 2 x 2 sweep share one worker, as do
+    those of :func:`untrained_report`. (xdist hands out the groups with the most tests first: the 2 x 2
+    sweep's starts at once, the fault tests' sweep near the end, when the other has finished.)"""
+    for item in items:
+        path = Path(str(item.path))
+        group = ("sweep-faults" if path.name == "test_sweep_faults.py" else
+                 "sweep" if path.parent.name == "sweep" else
+                 "untrained-report" if path.name in _REPORT_USERS else str(path))
+        item.add_marker(pytest.mark.xdist_group(group))
+
 
 #: The episodes and seed of :func:`untrained_report`.
 REPORT_EPISODES, REPORT_SEED = 1, 3

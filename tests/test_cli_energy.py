@@ -11,7 +11,10 @@ from spikeprof.cli import app
 runner = CliRunner()
 
 
-def test_energy_models_lists_tables_memory_and_profiles():
+def test_energy_models_lists_tables_memory_and_profiles(monkeypatch):
+    from spikeprof.cli import energy
+
+    monkeypatch.setattr(energy, "_terminal_width", lambda: None)  # a log: no terminal, no COLUMNS
     result = runner.invoke(app, ["energy-models"])
     assert result.exit_code == 0, result.output
     for word in ("fp32 (default)", "int8", "sram 8 KiB", "dram", "1300 - 2600", "sj simple per byte",
