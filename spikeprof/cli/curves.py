@@ -19,7 +19,8 @@ def register(app: typer.Typer) -> None:
 
 
 def curves(
-    run_dirs: list[Path] = typer.Argument(..., help="Run folders written by `spikeprof train` (read only)."),
+    run_dirs: list[Path] = typer.Argument(..., help="Run folders written by `spikeprof train` (read only).",
+                                          metavar="RUN_DIR"),
     out: Path = typer.Option(..., "--out", help="Output folder (created, with its parents)."),
     density_episodes: int = typer.Option(
         3, "--density-episodes", help="Greedy episodes per checkpoint for the spike density."

@@ -111,6 +111,7 @@ _DEPLOYMENT_HELP = ("Deployment scenarios of verdict.csv NAME[,NAME] or FILE.jso
 
 def profile(
     checkpoints: list[Path] = typer.Argument(None, help="Checkpoints (.pt) to profile and compare.",
+                                             metavar="CHECKPOINT",
                                              show_default=False),
     model: list[str] = typer.Option([], "--model", help=MODEL_HELP, show_default=False),
     inputs: Path | None = typer.Option(None, "--inputs", help=INPUTS_HELP, show_default=False),
@@ -203,7 +204,8 @@ _GATE, _MODEL, _WRITE = "The gate", "Your own model (instead of checkpoints)", "
 
 
 def check(
-    checkpoints: list[Path] = typer.Argument(None, help="Checkpoints (.pt) to check.", show_default=False),
+    checkpoints: list[Path] = typer.Argument(None, help="Checkpoints (.pt) to check.", show_default=False,
+                                             metavar="CHECKPOINT"),
     baseline: Path = typer.Option(..., "--baseline", help="Baseline JSON (see --write-baseline).",
                                   rich_help_panel=_GATE),
     rtol: float = typer.Option(0.05, help="Relative tolerance for every watched density and energy.",

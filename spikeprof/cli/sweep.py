@@ -86,7 +86,7 @@ def sweep(
 
 
 def aggregate(
-    folder: Path = typer.Argument(..., help="Sweep folder (holds sweep.json and trials/)."),
+    folder: Path = typer.Argument(..., help="Sweep folder (holds sweep.json and trials/).", metavar="FOLDER"),
     compare: str | None = typer.Option(None, "--compare", help=_COMPARE_HELP),
     allow_missing: bool = typer.Option(
         False, "--allow-missing",

@@ -64,7 +64,8 @@ def train(
 
 
 def evaluate(
-    checkpoint: Path | None = typer.Argument(None, help="Checkpoint (.pt); omit for --policy idle/random."),
+    checkpoint: Path | None = typer.Argument(None, help="Checkpoint (.pt); omit for --policy idle/random.",
+                                             metavar="CHECKPOINT"),
     env: str | None = typer.Option(None, help="highway | roundabout (default: checkpoint's, else highway)"),
     preset: str | None = typer.Option(None, help="paper | cpu (default: the checkpoint's, else cpu)"),
     episodes: int = typer.Option(20, help="Episodes; episode i resets with seed + i."),
