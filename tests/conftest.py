@@ -16,13 +16,11 @@ _REPORT_USERS = {"test_profile_cli.py", "test_energy_reports.py", "test_training
 
 def pytest_collection_modifyitems(config, items):
     """Group the tests for ``--dist loadgroup`` (pytest-xdist): a module's tests run on one worker, so
-    its module fixtures are built once; the users of the session's 2 x 2 sweep share one worker, as do
-    those of :func:`untrained_report`. (xdist hands out the groups with the most tests first: the 2 x 2
-    sweep's starts at once, the fault tests' sweep near the end, when the other has finished.)"""
+    its module fixtures are built once; the sweep tests share one worker (one Ray instance for the
+    session's 2 x 2 sweep and the fault tests' sweep), as do the users of :func:`untrained_report`."""
     for item in items:
         path = Path(str(item.path))
-        group = ("sweep-faults" if path.name == "test_sweep_faults.py" else
-                 "sweep" if path.parent.name == "sweep" else
+        group = ("sweep" if path.parent.name == "sweep" else
                  "untrained-report" if path.name in _REPORT_USERS else str(path))
         item.add_marker(pytest.mark.xdist_group(group))
 
