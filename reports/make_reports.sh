@@ -1,15 +1,26 @@
 #!/usr/bin/env bash
-# Rebuild models/ and reports/ from finished training runs in runs/ (see models/README.md for the
-# training commands). Usage: bash reports/make_reports.sh RUN_NAME ...   e.g. ann-highway-s0
+# Rebuild models/ and reports/ from the sweeps' seed-0 trials (reports/sweep-*/trials/*-s0) and
+# rerun every reference profile, the training curves and the CI gate's baseline.
+# Usage: bash reports/make_reports.sh
+# Checkpoints are not committed in the sweeps, so this runs on the machine that trained the trials
+# (or after `spikeprof sweep` retrained them). The uni-modal DQN baselines and the idle rows stay as
+# they are (models/README.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export SDL_VIDEODRIVER=dummy MPLBACKEND=Agg
-for run in "$@"; do
-  name=${run%-s0}
-  cp "runs/$run/model.pt" "models/$name.pt"
-  mkdir -p "reports/runs/$run"
-  cp "runs/$run/eval.csv" "runs/$run/train.csv" "runs/$run/config.json" "reports/runs/$run/"
-  spikeprof evaluate "models/$name.pt" --episodes 20 --seed 0 --out "reports/runs/$run/evaluate-20ep-seed0.csv"
+for scenario in highway roundabout; do
+  for variant in ann ssa ttsa; do
+    trial="reports/sweep-$scenario/trials/$variant-s0"
+    if [ ! -f "$trial/model.pt" ]; then
+      echo "make_reports.sh: $trial/model.pt not found: the sweep's seed-0 trial has not been trained on this machine" >&2
+      exit 2
+    fi
+  done
+done
+for scenario in highway roundabout; do
+  for variant in ann ssa ttsa; do
+    cp "reports/sweep-$scenario/trials/$variant-s0/model.pt" "models/$variant-$scenario.pt"
+  done
 done
 # The reference reports (what each command printed: reports/*/profile-output.txt) and the CI gate's
 # baseline (3 episodes, seed 0, the default energy estimators; `spikeprof check --help`).
@@ -25,4 +36,9 @@ profile models/ann-highway.pt models/ssa-highway.pt models/ttsa-highway.pt --env
   --seed 0 --out reports/highway-estimators --format md --energy-model paper,compute,simple,memory:dense \
   --energy-model memory:event,lemaire,lemaire-exact,hardware:loihi,hardware:truenorth,hardware:spinnaker2 \
   > reports/highway-estimators/profile-output.txt
+# Training curves of the shipped runs (the DQN baselines' folders hold no checkpoints: no density).
+spikeprof curves reports/sweep-highway/trials/{ann,ssa,ttsa}-s0 reports/runs/dqn-4frame-highway-s0 \
+  reports/runs/dqn-1frame-highway-s0 --out reports/training-highway --density-episodes 2 --seed 0
+spikeprof curves reports/sweep-roundabout/trials/{ann,ssa,ttsa}-s0 --out reports/training-roundabout \
+  --density-episodes 2 --seed 0
 spikeprof check models/*.pt --baseline reports/baseline.json --write-baseline --episodes 3 --seed 0

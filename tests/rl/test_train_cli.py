@@ -20,7 +20,9 @@ from spikeprof.rl import dqn, run_folder
 from spikeprof.rl.config import DQNConfig
 
 runner = CliRunner()
-RUNS = Path(__file__).resolve().parents[2] / "reports" / "runs"  # run folders made by earlier versions
+REPORTS = Path(__file__).resolve().parents[2] / "reports"
+# Run folders made by earlier versions: the DQN baselines' and the sweeps' trials (the shipped MM-DQN runs).
+STORED_RUNS = sorted([*REPORTS.glob("runs/*/config.json"), *REPORTS.glob("sweep-*/trials/*/config.json")])
 # Small but real: the cpu preset's highway env, one update of 8 per 2 steps after 10, in-process envs.
 # (A small buffer: the preset's 50,000 transitions would hold GBs in the test process.)
 SHORT = ["--env", "highway", "--preset", "cpu", "--seed", "0", "--learning-starts", "10",
@@ -295,8 +297,8 @@ def test_seed_and_device_errors_are_one_line(tmp_path) -> None:
     assert not out.exists() or not any(out.iterdir())
 
 
-@pytest.mark.parametrize("run", sorted(p.parent.name for p in RUNS.glob("*/config.json")))
-def test_the_config_json_of_the_stored_runs_still_loads(run) -> None:
-    data = json.loads((RUNS / run / "config.json").read_text())
+@pytest.mark.parametrize("config", STORED_RUNS, ids=lambda p: str(p.parent.relative_to(REPORTS)))
+def test_the_config_json_of_the_stored_runs_still_loads(config) -> None:
+    data = json.loads(config.read_text())
     spec = run_folder.RunSpec.from_json(data)
     assert spec.to_json()["dqn"] == data["dqn"]  # same fields, same values: a resume would match
