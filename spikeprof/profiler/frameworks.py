@@ -12,7 +12,9 @@ spikeprof        a class attribute ``spike_kind``                    its value  
 snnTorch         ``snntorch.SpikingNeuron``                          binary      ``steps_per_call``
 SpikingJelly     ``BaseNode`` / ``SimpleBaseNode``                   binary      ``step_mode == "m"``:
                  (``Ternary*Node``: ternary)                                     ``[T, B, ...]``
-norse            ``SNNCell`` (one step), ``SNN`` (a sequence);       binary      ``SNN``: ``[T, B, ...]``
+norse            ``SNNCell`` (one step), ``SNN`` (a sequence), their binary      ``SNN``: ``[T, B, ...]``
+                 ``*Recurrent`` forms (their input and recurrent
+                 weights are counted as synapses inside the cell);
                  the leaky integrators ``LI*`` emit voltages: none
 sinabs           ``StatefulLayer`` with a ``spike_fn``               binary /    ``*Squeeze``:
                  (``SingleSpike``: binary; ``MultiSpike``,           count       ``[B*T, ...]``; else
@@ -190,8 +192,8 @@ def _norse_sequence(module: nn.Module, spikes: torch.Tensor) -> tuple[int, str]:
 
 
 def _norse(lineage, module) -> NeuronSpec | None:
-    cell = _has(lineage, "norse", "SNNCell")
-    sequence = _has(lineage, "norse", "SNN")
+    cell = _has(lineage, "norse", "SNNCell", "SNNRecurrentCell")
+    sequence = _has(lineage, "norse", "SNN", "SNNRecurrent")
     if not (cell or sequence):
         return None
     name = type(module).__name__

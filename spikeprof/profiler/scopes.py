@@ -122,6 +122,10 @@ class ScopeTracker:
     indices with a module rule) on entry. ``on_neuron_output(index, module, output)``: called
     when a neuron returns, while still suspended. ``labeller`` (training profiles only): told
     about every module call that returns while autograd records, see ``Labeller``.
+    ``synaptic``: neurons whose own ``forward`` multiplies by their own weights (norse's recurrent
+    cells apply their input and recurrent weights inside the cell): the mode keeps intercepting
+    inside them, so those products are counted by their rules, while their membrane arithmetic is
+    still skipped (``skip_in_neuron``) and counted per neuron instead.
     """
 
     def __init__(
@@ -135,11 +139,14 @@ class ScopeTracker:
         leaves: Collection[int],
         on_neuron_output: NeuronSink,
         labeller: Labeller | None = None,
+        synaptic: Collection[int] = (),
     ):
         self.table, self.log, self.scope = table, log, scope
         self.roots = frozenset(getattr(table, "roots", (0,)))
         self.labeller = labeller
         self.neurons = frozenset(neurons)
+        # The modules inside which the mode stops intercepting: neurons, except the synaptic ones.
+        self.suspended = self.neurons - frozenset(synaptic)
         self.gate = gate
         self.leaves = frozenset(leaves)
         self.on_neuron_output = on_neuron_output
@@ -164,9 +171,10 @@ class ScopeTracker:
 
     def _wrap(self, index: int, module: nn.Module, forward):
         is_neuron = index in self.neurons
+        inside = index in self.suspended  # the mode stops intercepting while this module runs
         is_root = index in self.roots
         is_leaf = index in self.leaves
-        neurons, scope, stack, log = self.neurons, self.scope, self.scope.stack, self.log
+        suspended, scope, stack, log = self.suspended, self.scope, self.scope.stack, self.log
         calls = log.calls
         suspend, enter_leaf, exit_leaf = self.gate.suspend, self.gate.enter_leaf, self.gate.exit_leaf
         record = self.on_neuron_output
@@ -174,13 +182,13 @@ class ScopeTracker:
         def call(*args, **kwargs):
             if is_root and not stack:
                 log.root_call()
-            parent_is_neuron = bool(stack) and stack[-1] in neurons
+            parent_inside = bool(stack) and stack[-1] in suspended
             stack.append(index)
             calls[index] += 1
             if is_neuron:
                 scope.neuron_depth += 1
-            if is_neuron != parent_is_neuron:
-                suspend(is_neuron)
+            if inside != parent_inside:
+                suspend(inside)
             counted = is_leaf and not kwargs and enter_leaf(index, module, args)
             output = None
             try:
@@ -189,14 +197,18 @@ class ScopeTracker:
                 if counted:
                     exit_leaf()
                 if is_neuron and output is not None:
-                    record(index, module, output)  # still suspended: its ops are not counted
+                    if not inside:  # a synaptic neuron: its recording is not the model's work
+                        suspend(True)
+                    record(index, module, output)  # suspended: its ops are not counted
+                    if not inside:
+                        suspend(False)
                 if stack and stack[-1] == index:
                     stack.pop()
                     if is_neuron:
                         scope.neuron_depth -= 1
-                    parent_is_neuron = bool(stack) and stack[-1] in neurons
-                    if is_neuron != parent_is_neuron:
-                        suspend(parent_is_neuron)
+                    parent_inside = bool(stack) and stack[-1] in suspended
+                    if inside != parent_inside:
+                        suspend(parent_inside)
             return output
 
         if self.labeller is not None:

@@ -187,6 +187,56 @@ def test_norse_lif_sequence_module_is_time_major():
     assert result.layer("3.lifted_module").acs == int(spikes.sum()) * 5
 
 
+class NorseRecurrentNet(nn.Module):
+    """A recurrent spiking layer as norse writes it: the cell holds its input and recurrent weights."""
+
+    def __init__(self, sequence: bool):
+        super().__init__()
+        import norse.torch as norse
+
+        self.sequence = sequence
+        self.fc1 = nn.Linear(20, 16)
+        self.rec = norse.LIFRecurrent(16, 12) if sequence else norse.LIFRecurrentCell(16, 12)
+        self.fc2 = nn.Linear(12, 4)
+
+    def forward(self, x):
+        if self.sequence:
+            z, _ = self.rec(self.fc1(x))
+            return self.fc2(z)
+        state, outs = None, []
+        for x_t in x:
+            z, state = self.rec(self.fc1(x_t), state)
+            outs.append(self.fc2(z))
+        return torch.stack(outs)
+
+
+@pytest.mark.parametrize("sequence", [False, True], ids=["cell-loop", "sequence"])
+def test_norse_recurrent_layer_is_a_neuron_whose_input_and_recurrent_weights_are_synapses(sequence):
+    pytest.importorskip("norse.torch")
+    import norse.torch as norse
+
+    torch.manual_seed(0)
+    net = NorseRecurrentNet(sequence)
+    x = _inputs(T, B, 20, scale=30.0)
+    rec = Recorded(net, (norse.LIFRecurrentCell, norse.LIFRecurrent))
+    net(x)
+    rec.remove()
+    z = torch.cat(rec.outputs["rec"]).reshape(T, B, 12)  # one [T, B, 12] call or T [B, 12] calls
+    result = profile_model(net, x)
+    assert [lay.name for lay in result.neuron_layers] == ["rec"]
+    layer = result.layer("rec")
+    assert layer.neuron_steps == T and layer.neuron_model.startswith("LIF (norse")
+    assert [s.density for s in layer.steps] == pytest.approx(step_densities(list(z)), abs=0)
+    # Inside the cell: W_in x_t (x_t real-valued: T*B*16*12 MACs) and W_rec z_{t-1} (spikes: one
+    # accumulate per spike of steps 0..T-2 and each of its 12 targets; z_{-1} = 0).
+    assert layer.macs == T * B * 16 * 12
+    assert layer.acs == int(z[:-1].sum()) * 12 > 0
+    # The membrane update is counted once, per neuron (norse's LIF: 5 adds + 1 compare, 2 mults).
+    assert (layer.other_adds, layer.other_mults) == (6 * layer.neuron_outputs, 2 * layer.neuron_outputs)
+    assert layer.elementwise_ops == 0
+    assert result.layer("fc2").acs == int(z.sum()) * 4
+
+
 # ---------------------------------------------------------------- sinabs
 
 

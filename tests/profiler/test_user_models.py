@@ -346,3 +346,35 @@ def test_stand_in_classes_named_and_placed_like_the_frameworks_are_recognised():
     silent.spike_fn = None
     assert frameworks.recognise(silent) is None
     assert frameworks.recognise(other()) is None
+
+
+class RecurrentThreshold(nn.Module):
+    """A user's recurrent neuron: it applies its own recurrent weights to its previous spikes."""
+
+    def __init__(self, n: int = N):
+        super().__init__()
+        self.w_rec = nn.Parameter(torch.rand(n, n))
+        self.z = None
+
+    def forward(self, x):
+        drive = x if self.z is None else x + self.z @ self.w_rec.t()
+        self.z = (drive > 0.5).float()
+        return self.z
+
+
+def test_a_declared_neuron_with_weights_of_its_own_has_its_products_counted_as_synapses():
+    torch.manual_seed(0)
+    net = nn.Module()
+    net.neuron = RecurrentThreshold()
+    net.forward = lambda x: torch.stack([net.neuron(x_t) for x_t in x])  # loops over T itself
+    x = _steps_input(scale=0.8)
+    with profile(net, neurons={RecurrentThreshold: "binary"}) as prof:
+        spikes = net(x)
+    layer = prof.result().layer("neuron")
+    assert layer.spike_kind == "binary" and layer.neuron_outputs == T * B * N
+    # z_{t-1} W_rec^T for t = 1..T-1: one accumulate per spike and target, no MAC
+    assert layer.acs == int(spikes[:-1].sum()) * N > 0 and layer.macs == 0
+    assert layer.elementwise_ops == 0  # its additions are the membrane update, counted per neuron
+    base = type("SNNRecurrentCell", (nn.Module,), {"__module__": "norse.torch.module.snn"})
+    standin = type("LIFRecurrentCell", (base,), {"__module__": "norse.torch.module.lif"})
+    assert frameworks.recognise(standin()).framework == "norse"
