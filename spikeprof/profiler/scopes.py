@@ -122,10 +122,10 @@ class ScopeTracker:
     indices with a module rule) on entry. ``on_neuron_output(index, module, output)``: called
     when a neuron returns, while still suspended. ``labeller`` (training profiles only): told
     about every module call that returns while autograd records, see ``Labeller``.
-    ``synaptic``: neurons whose own ``forward`` multiplies by their own weights (norse's recurrent
-    cells apply their input and recurrent weights inside the cell): the mode keeps intercepting
-    inside them, so those products are counted by their rules, while their membrane arithmetic is
-    still skipped (``skip_in_neuron``) and counted per neuron instead.
+    A neuron holding weights of its own (a parameter of 2+ dimensions: norse's recurrent cells
+    apply their input and recurrent weights inside the cell) is not suspended: the mode keeps
+    intercepting inside it, so those products are counted by their rules, while its membrane
+    arithmetic is still skipped (``skip_in_neuron``) and counted per neuron instead.
     """
 
     def __init__(
@@ -139,14 +139,16 @@ class ScopeTracker:
         leaves: Collection[int],
         on_neuron_output: NeuronSink,
         labeller: Labeller | None = None,
-        synaptic: Collection[int] = (),
     ):
         self.table, self.log, self.scope = table, log, scope
         self.roots = frozenset(getattr(table, "roots", (0,)))
         self.labeller = labeller
         self.neurons = frozenset(neurons)
-        # The modules inside which the mode stops intercepting: neurons, except the synaptic ones.
-        self.suspended = self.neurons - frozenset(synaptic)
+        # The modules inside which the mode stops intercepting: neurons without weights of their own.
+        self.suspended = frozenset(
+            i for i in self.neurons
+            if not any(p.dim() >= 2 for p in table.modules[i].parameters(recurse=False))
+        )
         self.gate = gate
         self.leaves = frozenset(leaves)
         self.on_neuron_output = on_neuron_output

@@ -57,10 +57,6 @@ class ProfilingSession:
         self._neurons = neurons
         rule_table = leaves.module_rule_table(module_rules)
         self._leaf_rules = leaves.leaf_rules(table.modules, rule_table, set(neurons))
-        # Neurons holding weights of their own (norse's recurrent cells): their products are synapses.
-        self._synaptic = frozenset(
-            i for i in neurons if any(p.dim() >= 2 for p in table.modules[i].parameters(recurse=False))
-        )
 
     # -- hooks -----------------------------------------------------------------------------------
 
@@ -94,7 +90,7 @@ class ProfilingSession:
         self._mode = self._counting_mode(scope, self._classifier())
         self._tracker = ScopeTracker(
             self._table, self._log, scope, self._neurons, gate=self._mode, leaves=self._leaf_rules,
-            on_neuron_output=self._neuron_sink(), labeller=self._labeller(), synaptic=self._synaptic,
+            on_neuron_output=self._neuron_sink(), labeller=self._labeller(),
         )  # fmt: skip
         self._tracker.attach()
         self._fastpath = torch.backends.mha.get_fastpath_enabled()
