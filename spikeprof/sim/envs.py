@@ -30,7 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 from spikeprof.errors import SpikeprofError, check_choice, check_seed
-from spikeprof.sim import neighbours, scalar_clip
+from spikeprof.sim import closest_lane, lane_drawing, neighbours, scalar_clip
 from spikeprof.sim.lidar_raster import LidarGeometry, lidar_image
 from spikeprof.sim.presets import PRESETS, SCENARIOS, Preset, get_preset
 
@@ -213,6 +213,8 @@ def make_env(
     config["observation"] = {"type": "TupleObservation", "observation_configs": observation_configs}
     # "action" is left to the environment's default: DiscreteMetaAction (roundabout: speeds 0/8/16).
     # Exact speed-ups of highway-env's simulation (the same episodes, bit for bit; see the modules).
+    closest_lane.install()
+    lane_drawing.install()
     neighbours.install()
     scalar_clip.install()
     env = _env_class(sim.env_id)(config=config)

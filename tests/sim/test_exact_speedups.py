@@ -1,4 +1,5 @@
-"""highway-env sped up (``neighbours``, ``scalar_clip``) plays exactly the episodes it plays without."""
+"""highway-env sped up (``closest_lane``, ``lane_drawing``, ``neighbours``, ``scalar_clip``) plays exactly
+the episodes it plays without, and draws the same pictures."""
 
 from __future__ import annotations
 
@@ -6,10 +7,12 @@ import itertools
 
 import numpy as np
 import pytest
-from highway_env.road.road import Road
+from highway_env.road.road import Road, RoadNetwork
 
-from spikeprof.sim import neighbours, scalar_clip
+from spikeprof.sim import closest_lane, lane_drawing, neighbours, scalar_clip
 from spikeprof.sim.envs import make_env
+
+SPEEDUPS = (closest_lane, lane_drawing, neighbours, scalar_clip)
 
 SPECIAL = [0.0, -0.0, 1.0, -1.0, 0.5, -2.5, 1e-300, -1e-300, 3.7, 40.0, np.inf, -np.inf, np.nan]
 
@@ -38,8 +41,8 @@ def test_clip_of_ints_arrays_and_other_types_is_np_clip() -> None:
     assert scalar_clip.clip(arr, 0, 1, out=out) is out
 
 
-def _trajectory(scenario: str, steps: int) -> list[np.ndarray]:
-    env = make_env(scenario, "cpu", seed=3, modalities=("lidar", "speed", "heading"))
+def _trajectory(scenario: str, steps: int, preset: str = "cpu") -> list[np.ndarray]:
+    env = make_env(scenario, preset, seed=3, modalities=("bev", "lidar", "speed", "heading"))
     env.reset()
     rng = np.random.default_rng(3)
     out = []
@@ -47,30 +50,32 @@ def _trajectory(scenario: str, steps: int) -> list[np.ndarray]:
         obs, reward, terminated, truncated, _ = env.step(int(rng.integers(5)))
         road = env.unwrapped.road
         state = [v.position for v in road.vehicles] + [[v.speed, v.heading] for v in road.vehicles]
-        out.append(np.concatenate([obs["lidar"].ravel(), obs["speed"], obs["heading"], [reward],
-                                   np.concatenate(state).astype(np.float64)]))
+        out.append(np.concatenate([obs["bev"].ravel(), obs["lidar"].ravel(), obs["speed"], obs["heading"],
+                                   [reward], np.concatenate(state).astype(np.float64)]))
         if terminated or truncated:
             env.reset()
     env.close()
     return out
 
 
-@pytest.mark.parametrize("scenario", ["highway", "roundabout"])
-def test_episodes_are_identical_with_and_without_the_speedups(scenario, monkeypatch) -> None:
-    fast = _trajectory(scenario, 25)
-    if not (neighbours.installed() and scalar_clip.installed()):
+@pytest.mark.parametrize(("scenario", "preset", "steps"),
+                         [("highway", "cpu", 25), ("roundabout", "cpu", 25), ("roundabout", "paper", 8)])
+def test_episodes_are_identical_with_and_without_the_speedups(scenario, preset, steps, monkeypatch) -> None:
+    fast = _trajectory(scenario, steps, preset)
+    if not all(module.installed() for module in SPEEDUPS):
         pytest.skip("SPIKEPROF_FAST_SIM=0")
-    neighbours.uninstall()
-    scalar_clip.uninstall()
+    for module in SPEEDUPS:
+        module.uninstall()
     monkeypatch.setenv("SPIKEPROF_FAST_SIM", "0")  # make_env must not put them back
     try:
-        slow = _trajectory(scenario, 25)
-        assert not neighbours.installed() and not scalar_clip.installed()
+        slow = _trajectory(scenario, steps, preset)
+        assert not any(module.installed() for module in SPEEDUPS)
         assert Road.neighbour_vehicles is not neighbours.neighbour_vehicles
+        assert RoadNetwork.get_closest_lane_index is not closest_lane.get_closest_lane_index
     finally:
         monkeypatch.delenv("SPIKEPROF_FAST_SIM")
-        neighbours.install()
-        scalar_clip.install()
+        for module in SPEEDUPS:
+            module.install()
     assert len(fast) == len(slow)
     for a, b in zip(fast, slow, strict=True):
         np.testing.assert_array_equal(a, b)
