@@ -6,20 +6,21 @@ Every vehicle asks highway-env for its closest lane after every simulation step
 roundabout has 32 lanes and 15 simulation steps per decision, so at the ``cpu`` preset this search
 alone took half of a roundabout step.
 
-:func:`get_closest_lane_index` computes the same distance for all lanes at once, as numpy arrays
-of each lane class's geometry, and uses it only to *prune*: a lane whose approximate distance
-exceeds the smallest approximate distance by more than twice a rounding bound cannot be the
-closest. Whatever survives is decided by the original ``lane.distance_with_heading`` calls and
+:func:`get_closest_lane_index` computes the same distance for all lanes at once, from each lane
+class's geometry packed in one array (one C pass, ``closest_lane.c``; numpy arrays where no C
+compiler is found), with a bound on its rounding error, and uses it only to *prune*: a lane whose
+distance, less its bound, exceeds the smallest distance plus its bound cannot be the closest.
+Whatever survives is decided by the original ``lane.distance_with_heading`` calls and
 ``np.argmin``'s rule (the first smallest, in the network's order), so ties and the answer are the
-original's whatever rounding numpy's vector functions use on the machine; usually one lane
-survives and needs no exact call. A lane the arrays cannot bound is always decided the original
+original's whatever rounding the C library or numpy's vector functions use on the machine; usually
+one lane survives and needs no exact call. A lane the pass cannot bound is always decided the original
 way: a circular lane whose angle lies near the ``wrap_to_pi`` seam (where its longitudinal
 coordinate jumps by a full turn) or whose centre is the position itself, any lane class other
 than highway-env's ``StraightLane``, ``SineLane`` and ``CircularLane`` (subclasses included), and
 any non-finite value. A position that is not a finite 2-vector, or a heading that is not a finite
 number, goes to the original.
 
-The arrays are built once per network and rebuilt when its lanes change (the identity of every
+The packed geometry is built once per network and rebuilt when its lanes change (the identity of every
 lane, in order, is compared on each call); a lane's geometry is assumed not to be edited in place
 after it was added, as highway-env's own code never does.
 

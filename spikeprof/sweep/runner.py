@@ -301,7 +301,8 @@ def run_sweep(out: Path, spec: SweepSpec, *, address: str | None = None, cpus: i
     SpikeprofError before anything is written. With every trial finished already, nothing runs
     and nothing is written (the tables are written only if ``sweep.csv`` is missing). Returns the
     outcome and the :class:`~spikeprof.sweep.aggregate.SweepTables` (None when nothing was written).
-    Trials trained by another code version (``sweep.version``) are refused unless ``allow_mixed``.
+    When trials remain to run, started trials of another code version (``sweep.version``) are
+    refused unless ``allow_mixed``; a finished grid is accepted from any one version.
     """
     from spikeprof.sweep.aggregate import aggregate, resolve_pair
     from spikeprof.sweep.grid import check_folder, check_versions, write_spec
@@ -310,9 +311,10 @@ def run_sweep(out: Path, spec: SweepSpec, *, address: str | None = None, cpus: i
     check_resources(cpus, cpus_per_trial, max_failures, address)
     resolve_pair(spec, pair)
     check_folder(out, spec)
-    check_versions(out, spec, code_version(), allow_mixed=allow_mixed)
     done, todo = split_grid(out, spec)
-    if not todo:
+    if todo:  # a finished grid trains nothing, so it mixes nothing, whichever code reads it now
+        check_versions(out, spec, code_version(), allow_mixed=allow_mixed)
+    else:
         log(f"nothing to do: all {len(done)} trials of {out} are finished")
         outcome = SweepOutcome(finished_before=[t.name for t in done])
         tables = None if (out / "sweep.csv").exists() else aggregate(out, pair, allow_mixed=allow_mixed)

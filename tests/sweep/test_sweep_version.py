@@ -100,3 +100,20 @@ def test_committed_text_files_of_finished_trials_finish_the_grid_on_a_fresh_clon
     outcome, tables = runner.run_sweep(out, spec, log=said.append)
     assert outcome.finished_before == ["ssa-s0", "ttsa-s0"] and said[0].startswith("nothing to do")
     assert {row["trial"]: row["status"] for row in tables.trials} == {"ssa-s0": "done", "ttsa-s0": "done"}
+
+
+def test_a_finished_grid_of_older_code_is_read_and_an_unfinished_one_refused(tmp_path, monkeypatch):
+    from spikeprof.sweep import runner
+
+    monkeypatch.setattr(runner, "connect", lambda *a, **k: pytest.fail("nothing should start Ray"))
+    out = tmp_path / "s"
+    spec = _sweep_with_versions(out, ["train-old", "train-old"])  # every trial done, by other code
+    said: list[str] = []
+    outcome, tables = runner.run_sweep(out, spec, log=said.append)
+    assert outcome.finished_before == ["ssa-s0", "ttsa-s0"] and said[0].startswith("nothing to do")
+    assert {row["code_version"] for row in tables.trials} == {"train-old"}
+    status = json.loads((grid.trial_folder(out, spec.trials[1]) / "trial.json").read_text())
+    status["status"] = "running"  # left unfinished: running it now would mix two versions
+    (grid.trial_folder(out, spec.trials[1]) / "trial.json").write_text(json_text(status))
+    with pytest.raises(SpikeprofError, match=r"ssa-s0, ttsa-s0 by train-old; this code is train-"):
+        runner.run_sweep(out, spec, log=said.append)
