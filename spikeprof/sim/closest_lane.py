@@ -95,7 +95,7 @@ class LaneTable:
                                                                lane.heading)),
                             *((float(lane.amplitude), float(lane.pulsation), float(lane.phase)) if sine
                               else (0.0, 0.0, 0.0))]
-                row[12] = 1.0 + abs(row[1]) + abs(row[2]) + row[7] + abs(row[8]) + abs(row[9]) * (
+                row[12] = 1.0 + abs(row[1]) + abs(row[2]) + abs(row[7]) + abs(row[8]) + abs(row[9]) * (
                     1.0 + abs(row[10])) + abs(row[11])
             elif type(lane) is CircularLane:
                 geometry = (*lane.center[:2], lane.radius, lane.start_phase, lane.direction, lane.length)
@@ -107,7 +107,7 @@ class LaneTable:
         self.finite = bool(np.isfinite(self.packed).all())
         self.kind = self.packed[:, 0].astype(np.intp)
         self.scratch = np.empty(2 * self.size, dtype=np.float64)
-        self.survivors = np.empty(self.size, dtype=np.intp)
+        self.survivors = np.empty(self.size, dtype=ctypes.c_long)  # closest_lane.c writes C longs
 
     def approximate(self, x: float, y: float, heading: float | None) -> tuple[np.ndarray, np.ndarray]:
         """Every lane's ``distance_with_heading`` (m + rad) up to rounding and its error bound, in
