@@ -32,14 +32,14 @@ from __future__ import annotations
 
 import ctypes
 import math
-import os
 from typing import Any
 
 import numpy as np
 
 from spikeprof import cbuild
+from spikeprof.sim.patching import Patch
 
-__all__ = ["LaneTable", "get_closest_lane_index", "install", "installed", "uninstall"]
+__all__ = ["PATCH", "LaneTable", "get_closest_lane_index", "install", "installed", "uninstall"]
 
 # Relative bound on |array formula - highway-env's scalar calls| for one lane's distance: both are
 # within a few ulps (2**-52 ~ 2.2e-16) per operation of the exact value, and the bound scales with
@@ -49,8 +49,6 @@ _REL_TOL = 1e-9
 # radius) to its centre, is decided by the exact calls.
 _SEAM = 1e-6
 _PI, _TWO_PI = np.pi, 2 * np.pi
-
-_original: Any = None
 
 
 def _wrap(x: np.ndarray) -> np.ndarray:
@@ -194,52 +192,42 @@ def _table(network: Any) -> LaneTable:
     return table
 
 
+def _highway_env_answer(network: Any, position: Any, heading: float | None) -> Any:
+    """highway-env's own answer (the cases this module leaves to it)."""
+    search = PATCH.original("get_closest_lane_index") or type(network).get_closest_lane_index
+    return search(network, position, heading)
+
+
 def get_closest_lane_index(network: Any, position: Any, heading: float | None = None) -> Any:
     """The index ``(from, to, id)`` of the lane closest to ``position`` [m] (weighted with the heading
     difference [rad] when ``heading`` is given): the same value highway-env's
     ``RoadNetwork.get_closest_lane_index`` returns."""
-    original = _original if _original is not None else type(network).get_closest_lane_index
     try:
         x, y = (float(v) for v in np.asarray(position, dtype=np.float64).reshape(2))
         h = None if heading is None else float(heading)
     except (TypeError, ValueError):
-        return original(network, position, heading)
+        return _highway_env_answer(network, position, heading)
     if not (math.isfinite(x) and math.isfinite(y) and (h is None or math.isfinite(h))):
-        return original(network, position, heading)
+        return _highway_env_answer(network, position, heading)
     table = _table(network)
     if table.size == 0 or not table.finite:
-        return original(network, position, heading)
+        return _highway_env_answer(network, position, heading)
     survivors = table.candidates(x, y, h)
     if survivors.size == 1:
         return table.keys[int(survivors[0])]
     exact = [table.lanes[i].distance_with_heading(position, heading) for i in survivors]
     if any(math.isnan(d) for d in exact):
-        return original(network, position, heading)
+        return _highway_env_answer(network, position, heading)
     return table.keys[int(survivors[int(np.argmin(exact))])]
 
 
-def install() -> None:
-    """Make ``RoadNetwork.get_closest_lane_index`` the fast search (once; no-op with SPIKEPROF_FAST_SIM=0)."""
-    global _original
-    if _original is not None or os.environ.get("SPIKEPROF_FAST_SIM", "1") == "0":
-        return
+def _replacements():
     from highway_env.road.road import RoadNetwork
 
-    _original = RoadNetwork.get_closest_lane_index
-    RoadNetwork.get_closest_lane_index = get_closest_lane_index
+    return [(RoadNetwork, "get_closest_lane_index", get_closest_lane_index)]
 
 
-def uninstall() -> None:
-    """Give ``RoadNetwork`` its original ``get_closest_lane_index`` back."""
-    global _original
-    if _original is None:
-        return
-    from highway_env.road.road import RoadNetwork
-
-    RoadNetwork.get_closest_lane_index = _original
-    _original = None
-
-
-def installed() -> bool:
-    """Whether :func:`install` has patched highway-env."""
-    return _original is not None
+#: ``RoadNetwork.get_closest_lane_index`` made the fast search; ``spikeprof.sim.envs.make_env``
+#: installs it.
+PATCH = Patch(_replacements)
+install, uninstall, installed = PATCH.install, PATCH.uninstall, PATCH.installed

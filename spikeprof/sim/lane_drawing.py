@@ -22,12 +22,13 @@ calls it); ``SPIKEPROF_FAST_SIM=0`` leaves highway-env untouched.
 from __future__ import annotations
 
 import math
-import os
 from typing import Any
 
 import numpy as np
 
-__all__ = ["display", "draw_stripes", "install", "installed", "off_screen", "uninstall", "visible"]
+from spikeprof.sim.patching import Patch
+
+__all__ = ["PATCH", "display", "draw_stripes", "install", "installed", "off_screen", "uninstall", "visible"]
 
 # Pixels around the surface a culled stripe must clear, beyond its line width: pix() truncates
 # toward zero (-0.9 px lands on pixel 0), and the arrays' ends differ from lane.position's by
@@ -36,7 +37,6 @@ _MARGIN_PX = 4
 # Stripes a lane side must draw before they are culled one by one.
 _CULL_FROM = 6
 
-_original: dict[str, Any] = {}  # the replaced LaneGraphics classmethods, by name
 
 
 def _ends(lane: Any, longitudinal: np.ndarray, lateral: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -58,19 +58,27 @@ def _ends(lane: Any, longitudinal: np.ndarray, lateral: np.ndarray) -> tuple[np.
     return None
 
 
+def _view(surface: Any) -> tuple[float, float, float, int, int] | None:
+    """``surface``'s world origin x, y [m], scaling [px/m], width and height [px]; None for a surface
+    without them (then everything is drawn)."""
+    try:
+        return (float(surface.origin[0]), float(surface.origin[1]), float(surface.scaling),
+                surface.get_width(), surface.get_height())
+    except (AttributeError, TypeError, ValueError, IndexError):
+        return None
+
+
 def visible(lane: Any, surface: Any, starts: np.ndarray, ends: np.ndarray, lats: np.ndarray,
             width_px: int) -> np.ndarray | None:
     """Per stripe, False where the segment from ``(starts, lats)`` to ``(ends, lats)`` surely leaves
     every pixel of ``surface`` untouched; None when it cannot tell (draw them all)."""
-    try:
-        origin_x, origin_y = float(surface.origin[0]), float(surface.origin[1])
-        scaling = float(surface.scaling)
-        width, height = surface.get_width(), surface.get_height()
-    except (AttributeError, TypeError, ValueError, IndexError):
+    view = _view(surface)
+    if view is None or lats.shape != starts.shape:
         return None
     a, b = _ends(lane, starts, lats), _ends(lane, ends, lats)
     if a is None or b is None:
         return None
+    origin_x, origin_y, scaling, width, height = view
     with np.errstate(all="ignore"):
         x1, y1 = (a[0] - origin_x) * scaling, (a[1] - origin_y) * scaling
         x2, y2 = (b[0] - origin_x) * scaling, (b[1] - origin_y) * scaling
@@ -123,15 +131,10 @@ def _arc_box(lane: Any) -> tuple[float, float, float, float] | None:
 def off_screen(lane: Any, surface: Any, width_px: int) -> bool:
     """True when no marking of ``lane`` can touch a pixel of ``surface`` (its box, widened by the
     line width ``width_px`` and the rounding margin, lies outside the surface's view)."""
-    try:
-        origin_x, origin_y = float(surface.origin[0]), float(surface.origin[1])
-        scaling = float(surface.scaling)
-        width, height = surface.get_width(), surface.get_height()
-    except (AttributeError, TypeError, ValueError, IndexError):
+    view, box = _view(surface), _lane_box(lane)
+    if view is None or box is None or not view[2] > 0:
         return False
-    box = _lane_box(lane)
-    if box is None or not scaling > 0:
-        return False
+    origin_x, origin_y, scaling, width, height = view
     pad = (width_px + _MARGIN_PX) / scaling
     x_min, y_min, x_max, y_max = box
     view_x_max, view_y_max = origin_x + width / scaling, origin_y + height / scaling
@@ -143,7 +146,8 @@ def display(cls: Any, lane: Any, surface: Any) -> None:
     """``LaneGraphics.display``: nothing for a lane surely off the picture, else the original."""
     if off_screen(lane, surface, max(surface.pix(cls.STRIPE_WIDTH), 1)):
         return
-    _original["display"].__func__(cls, lane, surface)
+    original = PATCH.original("display") or _lane_graphics().__dict__["display"]
+    original.__func__(cls, lane, surface)
 
 
 def draw_stripes(cls: Any, lane: Any, surface: Any, starts: Any, ends: Any, lats: Any) -> None:
@@ -155,10 +159,9 @@ def draw_stripes(cls: Any, lane: Any, surface: Any, starts: Any, ends: Any, lats
     ends = np.clip(ends, 0, lane.length)
     width_px = max(surface.pix(cls.STRIPE_WIDTH), 1)
     drawn = np.abs(starts - ends) > 0.5 * cls.STRIPE_LENGTH
-    lateral = np.asarray(lats, dtype=np.float64)
     # Culling costs about as much as drawing a few stripes: worth it on long lanes only.
-    if lateral.shape == starts.shape and np.count_nonzero(drawn) > _CULL_FROM:
-        shown = visible(lane, surface, starts, ends, lateral, width_px)
+    if np.count_nonzero(drawn) > _CULL_FROM:
+        shown = visible(lane, surface, starts, ends, np.asarray(lats, dtype=np.float64), width_px)
         if shown is not None:
             drawn &= shown
     for k in np.flatnonzero(drawn):
@@ -171,29 +174,19 @@ def draw_stripes(cls: Any, lane: Any, surface: Any, starts: Any, ends: Any, lats
         )
 
 
-def install() -> None:
-    """Make ``LaneGraphics.display`` / ``draw_stripes`` the culling ones (once; no-op with
-    SPIKEPROF_FAST_SIM=0)."""
-    if _original or os.environ.get("SPIKEPROF_FAST_SIM", "1") == "0":
-        return
+def _lane_graphics() -> type:
     from highway_env.road.graphics import LaneGraphics
 
-    _original.update((name, LaneGraphics.__dict__[name]) for name in ("display", "draw_stripes"))
-    LaneGraphics.display = classmethod(display)
-    LaneGraphics.draw_stripes = classmethod(draw_stripes)
+    return LaneGraphics
 
 
-def uninstall() -> None:
-    """Give ``LaneGraphics`` its original ``display`` and ``draw_stripes`` back."""
-    if not _original:
-        return
-    from highway_env.road.graphics import LaneGraphics
-
-    for name, method in _original.items():
-        setattr(LaneGraphics, name, method)
-    _original.clear()
+def _replacements():
+    graphics = _lane_graphics()
+    return [(graphics, name, classmethod(function))
+            for name, function in (("display", display), ("draw_stripes", draw_stripes))]
 
 
-def installed() -> bool:
-    """Whether :func:`install` has patched highway-env."""
-    return bool(_original)
+#: ``LaneGraphics.display`` / ``draw_stripes`` made the culling ones; ``spikeprof.sim.envs.make_env``
+#: installs it.
+PATCH = Patch(_replacements)
+install, uninstall, installed = PATCH.install, PATCH.uninstall, PATCH.installed

@@ -21,18 +21,18 @@ sine lanes) calls the original.
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import numpy as np
 
-__all__ = ["install", "installed", "neighbour_vehicles", "uninstall"]
+from spikeprof.sim.patching import Patch
+
+__all__ = ["PATCH", "install", "installed", "neighbour_vehicles", "uninstall"]
 
 # Relative bound on |plain - np.dot| for the coordinates of a 2-vector (both are within a few ulps of
 # the exact value); far above double rounding (2**-52 ~ 2.2e-16), far below any distance that matters.
 _REL_TOL = 1e-9
 
-_original: Any = None
 
 
 def neighbour_vehicles(road: Any, vehicle: Any, lane_index: Any = None) -> tuple[Any, Any]:
@@ -45,7 +45,7 @@ def neighbour_vehicles(road: Any, vehicle: Any, lane_index: Any = None) -> tuple
         return None, None
     lane = road.network.get_lane(lane_index)
     if type(lane) is not StraightLane or road.neighbour_vehicles_connected_lanes:
-        original = _original if _original is not None else type(road).neighbour_vehicles
+        original = PATCH.original("neighbour_vehicles") or type(road).neighbour_vehicles
         return original(road, vehicle, lane_index)
     s = lane.local_coordinates(vehicle.position)[0]
 
@@ -99,28 +99,12 @@ def _landmark_class() -> type:
     return Landmark
 
 
-def install() -> None:
-    """Make ``Road.neighbour_vehicles`` the fast search (once; no-op with SPIKEPROF_FAST_SIM=0)."""
-    global _original
-    if _original is not None or os.environ.get("SPIKEPROF_FAST_SIM", "1") == "0":
-        return
+def _replacements():
     from highway_env.road.road import Road
 
-    _original = Road.neighbour_vehicles
-    Road.neighbour_vehicles = neighbour_vehicles
+    return [(Road, "neighbour_vehicles", neighbour_vehicles)]
 
 
-def uninstall() -> None:
-    """Give ``Road`` its original ``neighbour_vehicles`` back."""
-    global _original
-    if _original is None:
-        return
-    from highway_env.road.road import Road
-
-    Road.neighbour_vehicles = _original
-    _original = None
-
-
-def installed() -> bool:
-    """Whether :func:`install` has patched highway-env."""
-    return _original is not None
+#: ``Road.neighbour_vehicles`` made the fast search; ``spikeprof.sim.envs.make_env`` installs it.
+PATCH = Patch(_replacements)
+install, uninstall, installed = PATCH.install, PATCH.uninstall, PATCH.installed

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import importlib
 import math
-import os
 import types
 from typing import Any
 
 import numpy as np
 
-__all__ = ["MODULES", "clip", "install", "installed", "uninstall"]
+from spikeprof.sim.patching import Patch
+
+__all__ = ["MODULES", "PATCH", "clip", "install", "installed", "uninstall"]
 
 #: The highway-env modules whose simulation calls ``np.clip`` on scalars.
 MODULES = (
@@ -40,7 +41,6 @@ _REALS = (int, float, np.float64)
 _np_clip = np.clip
 _float64, _int64 = np.float64, np.int64
 _INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
-_patched: dict[str, Any] = {}  # module name -> its original ``np``
 
 
 def clip(a: Any, a_min: Any = None, a_max: Any = None, *args: Any, **kwargs: Any) -> Any:
@@ -67,27 +67,15 @@ def clip(a: Any, a_min: Any = None, a_max: Any = None, *args: Any, **kwargs: Any
     return _np_clip(a, a_min, a_max, *args, **kwargs)
 
 
-def install() -> None:
-    """Point the :data:`MODULES`' ``np`` at numpy with :func:`clip` (once; not with SPIKEPROF_FAST_SIM=0)."""
-    if _patched or os.environ.get("SPIKEPROF_FAST_SIM", "1") == "0":
-        return
+def _replacements():
     fast_np = types.ModuleType("numpy")
     fast_np.__dict__.update(np.__dict__)
     fast_np.clip = clip
-    for name in MODULES:
-        module = importlib.import_module(name)
-        if module.__dict__.get("np") is np:
-            _patched[name] = module.np
-            module.np = fast_np
+    modules = [importlib.import_module(name) for name in MODULES]
+    return [(module, "np", fast_np) for module in modules if module.__dict__.get("np") is np]
 
 
-def uninstall() -> None:
-    """Give the modules their own ``np`` back."""
-    for name, original in _patched.items():
-        importlib.import_module(name).np = original
-    _patched.clear()
-
-
-def installed() -> bool:
-    """Whether :func:`install` has patched highway-env."""
-    return bool(_patched)
+#: The :data:`MODULES`' ``np`` pointed at numpy with :func:`clip` (their other ``np.*`` lookups are
+#: numpy's own); ``spikeprof.sim.envs.make_env`` installs it.
+PATCH = Patch(_replacements)
+install, uninstall, installed = PATCH.install, PATCH.uninstall, PATCH.installed

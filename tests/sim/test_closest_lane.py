@@ -16,11 +16,8 @@ SCENARIOS = ["roundabout-v0", "intersection-v0", "racetrack-v0", "merge-v0", "ex
 
 
 @pytest.fixture
-def original():
-    closest_lane.install()
-    if not closest_lane.installed():
-        pytest.skip("SPIKEPROF_FAST_SIM=0")
-    return closest_lane._original
+def original(highway_env_original):
+    return highway_env_original(closest_lane, "get_closest_lane_index")
 
 
 @pytest.fixture(params=["native", "numpy"])

@@ -12,11 +12,8 @@ from spikeprof.sim import neighbours
 
 
 @pytest.fixture
-def original():
-    neighbours.install()
-    if not neighbours.installed():
-        pytest.skip("SPIKEPROF_FAST_SIM=0")
-    return neighbours._original
+def original(highway_env_original):
+    return highway_env_original(neighbours, "neighbour_vehicles")
 
 
 def _road(lanes: int = 3, angle: float = 0.0) -> Road:
